@@ -1,1 +1,36 @@
-"""formation."""
+"""Pure mathematics of shape-only formation control (numpy, scipy, stdlib; no I/O).
+
+Huang, Yu, Wu, *Control of Multi-Agent Formations with Only Shape Constraints*, with the
+slips fixed as in DESIGN.md §1. Modules: ``graph`` (rigidity, triangular complement),
+``rigidity`` (r, R, L), ``shapes``, ``scales`` (s_c*, s*, D_hat), ``laws`` (weights and
+velocities), ``control`` (FormationLaw), ``simulate``, ``metrics``, ``gains`` (Pi),
+``localization`` (bearing-only target localisation).
+"""
+
+from formation.control import SCALE_MODES, FormationLaw, LawSpec
+from formation.errors import (
+    CollinearError,
+    FinalScaleUnreachableError,
+    FormationError,
+    GraphError,
+    NotMinimallyRigidError,
+    ShapeError,
+    UnrealizableShapeError,
+)
+from formation.graph import FormationGraph, build_graph, henneberg_graph
+
+__all__ = [
+    "SCALE_MODES",
+    "FormationLaw",
+    "LawSpec",
+    "FormationGraph",
+    "build_graph",
+    "henneberg_graph",
+    "FormationError",
+    "GraphError",
+    "NotMinimallyRigidError",
+    "ShapeError",
+    "CollinearError",
+    "UnrealizableShapeError",
+    "FinalScaleUnreachableError",
+]

@@ -1,0 +1,114 @@
+"""`FormationLaw`: one object that evaluates the chosen law for simulator, coordinator and agents.
+
+Scale modes (DESIGN.md §3 ``[control] scale``):
+``"varying"`` — ``s*(z)`` every tick; ``"optimal-constant"`` — ``s_c*`` frozen from the
+initial geometry; ``"fixed"`` — a given constant; ``"final"`` — varying scale with per-axis
+gains ``Pi`` that steer the final scale to ``lambda`` (see :mod:`formation.gains`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from formation.graph import FormationGraph
+from formation.laws import (
+    NORMALIZATIONS,
+    VaryingScaleOperator,
+    agent_velocity,
+    constant_scale_weights,
+    formation_velocity,
+)
+from formation.rigidity import half_sq_lengths, rigidity_transpose_apply
+from formation.scales import optimal_constant_scale
+
+__all__ = ["SCALE_MODES", "LawSpec", "FormationLaw"]
+
+SCALE_MODES = ("varying", "optimal-constant", "fixed", "final")
+
+
+@dataclass(frozen=True)
+class LawSpec:
+    """What the scenario's ``[control]`` table asks for.
+
+    ``value`` is the constant scale for ``"fixed"`` and ``lambda`` for ``"final"``.
+    """
+
+    mode: str = "varying"
+    value: float | None = None
+    normalize: str = "unit"
+    gain: float = 1.0
+    max_speed: float = 2.0
+
+    def __post_init__(self) -> None:
+        if self.mode not in SCALE_MODES:
+            raise ValueError(f"scale mode must be one of {SCALE_MODES}, found {self.mode!r}")
+        if self.normalize not in NORMALIZATIONS:
+            raise ValueError(f"normalize must be one of {NORMALIZATIONS}, found {self.normalize!r}")
+        if self.mode in ("fixed", "final") and (self.value is None or not self.value > 0):
+            raise ValueError(f"scale mode {self.mode!r} needs a positive value, found {self.value!r}")
+
+
+class FormationLaw:
+    """The law ``u = sat(-k Pi R_hat^T w(z))`` for one formation and one :class:`LawSpec`.
+
+    ``axis_gains`` (n, 2) is ``Pi`` (ones unless the ``"final"`` mode found others).
+    """
+
+    def __init__(
+        self,
+        graph: FormationGraph,
+        sbar: np.ndarray,
+        spec: LawSpec,
+        *,
+        z0: np.ndarray,
+        axis_gains: np.ndarray | None = None,
+    ) -> None:
+        self.graph = graph
+        self.sbar = np.asarray(sbar, dtype=float)
+        self.spec = spec
+        self.operator = VaryingScaleOperator(graph, self.sbar)
+        self.optimal_constant_scale = optimal_constant_scale(half_sq_lengths(z0, graph.edges), self.sbar)
+        self.axis_gains = np.ones((graph.n, 2)) if axis_gains is None else np.asarray(axis_gains, dtype=float)
+        if spec.mode == "optimal-constant":
+            self.constant_scale: float | None = self.optimal_constant_scale
+        elif spec.mode == "fixed":
+            self.constant_scale = float(spec.value)  # type: ignore[arg-type]
+        else:
+            self.constant_scale = None
+
+    @property
+    def varying(self) -> bool:
+        """True when the scale is ``s*(z)`` (modes ``"varying"`` and ``"final"``)."""
+        return self.constant_scale is None
+
+    def with_axis_gains(self, axis_gains: np.ndarray) -> FormationLaw:
+        """A copy of this law with other per-axis gains ``Pi``."""
+        law = object.__new__(FormationLaw)
+        law.__dict__.update(self.__dict__)
+        law.axis_gains = np.asarray(axis_gains, dtype=float)
+        return law
+
+    def weights(self, z: np.ndarray) -> tuple[float, np.ndarray]:
+        """``(scale, w)`` at positions ``z`` (n, 2): what the coordinator publishes each tick."""
+        if self.constant_scale is not None:
+            return self.constant_scale, constant_scale_weights(z, self.graph, self.sbar, self.constant_scale)
+        s_star, w, _ = self.operator.weights(z, normalize=self.spec.normalize)
+        return s_star, w
+
+    def velocity(self, z: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """All agents' saturated velocities (n, 2) and the saturated mask."""
+        s = self.spec
+        return formation_velocity(z, self.graph, w, gain=s.gain, axis_gains=self.axis_gains, max_speed=s.max_speed)
+
+    def agent_velocity(self, i: int, z: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, bool]:
+        """Agent ``i``'s velocity from ``w`` and its G_tri neighbours' positions (other rows unread)."""
+        s = self.spec
+        return agent_velocity(i, z, self.graph, w, gain=s.gain, axis_gains=self.axis_gains, max_speed=s.max_speed)
+
+    def mismatch(self, z: np.ndarray, scale: float) -> float:
+        """``L = |R^T (r - Theta Sbar)|^2`` at ``Theta = scale``; the DOS is ``1/L``."""
+        d = half_sq_lengths(z, self.graph.edges) - scale * self.sbar
+        g = rigidity_transpose_apply(z, self.graph.edges, d, self.graph.n)
+        return float(np.sum(g * g))

@@ -1,0 +1,156 @@
+"""Control laws: constant scale, time-varying scale (paper eq. myopt_multi), per-axis gains.
+
+Every law here is written as one weight per edge of ``G_tri`` (``w``, length m+m') and a
+per-agent velocity ``u_i = -k a_i ∘ sum_{k in G_tri at i} w_k (z_i - z_other(k))``, then
+saturated at ``max_speed``. The coordinator computes ``w`` (global); each agent computes
+its own ``u_i`` from ``w`` and its 1- and 2-hop neighbours (DESIGN.md §2).
+
+* Constant scale ``s_c``: ``w = [r - s_c Sbar; 0]`` — gradient flow of ``½|r - s_c Sbar|^2``.
+* Time-varying: ``w = M_hat^T (r - s* Sbar)`` with
+  ``M_hat = s_D^2 [I 0] - s_D Sbar r_hat^T (D+D^T) + s_N Sbar S_hat^T D`` (the paper's
+  eq. M_multiple with its second and third terms starting with ``Sbar``, DESIGN.md §1).
+  Then ``u = -R_hat^T w = -(s_D^2/2) grad V``, ``V = |r - s* Sbar|^2``.
+  ``normalize="unit"`` divides ``w`` by ``s_D^2`` (``u = -(k/2) grad V``); ``"paper"`` does not.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+from formation.graph import FormationGraph
+from formation.rigidity import half_sq_lengths, rigidity_transpose_apply
+from formation.scales import shape_matrix_d_hat
+
+__all__ = [
+    "NORMALIZATIONS",
+    "VaryingScaleOperator",
+    "constant_scale_weights",
+    "varying_scale_weights_dense",
+    "formation_velocity",
+    "agent_velocity",
+    "saturate",
+]
+
+NORMALIZATIONS = ("unit", "paper")
+
+
+class VaryingScaleOperator:
+    """The time-varying-scale weights ``w(z)``, sparse and O(|E_tri|) per evaluation.
+
+    Holds the constant parts: ``D_hat``, ``D_hat^T`` and ``D_hat^T S_hat``.
+    """
+
+    def __init__(self, graph: FormationGraph, sbar: np.ndarray) -> None:
+        self.graph = graph
+        self.sbar = np.asarray(sbar, dtype=float)
+        self.d_hat = shape_matrix_d_hat(graph, self.sbar)
+        self.d_hat_t = sp.csr_matrix(self.d_hat.T)
+        s_hat = np.zeros(graph.n_tri)
+        s_hat[: graph.m] = self.sbar
+        self.dt_s_hat = self.d_hat_t @ s_hat
+
+    def weights(self, z: np.ndarray, *, normalize: str = "unit") -> tuple[float, np.ndarray, float]:
+        """``(s*, w, s_D)`` at positions ``z`` (n, 2); ``w`` has one entry per G_tri edge.
+
+        ``w = s_D^2 [d; 0] - c s_D (D + D^T) r_hat + c s_N D^T S_hat`` with
+        ``d = r - s* Sbar`` and ``c = Sbar·d`` — this is ``M_hat^T d`` without forming M_hat.
+        """
+        m = self.graph.m
+        r_hat = half_sq_lengths(z, self.graph.tri_edges)
+        dr = self.d_hat @ r_hat
+        s_n = float(np.dot(r_hat[:m], dr[:m]))
+        s_d = float(np.dot(self.sbar, dr[:m]))
+        s_star = s_n / s_d
+        d = r_hat[:m] - s_star * self.sbar
+        c = float(np.dot(self.sbar, d))
+        if normalize == "unit":
+            w = (-c / s_d) * (dr + self.d_hat_t @ r_hat) + (c * s_n / (s_d * s_d)) * self.dt_s_hat
+            w[:m] += d
+        elif normalize == "paper":
+            w = (-c * s_d) * (dr + self.d_hat_t @ r_hat) + (c * s_n) * self.dt_s_hat
+            w[:m] += (s_d * s_d) * d
+        else:
+            raise ValueError(f"normalize must be one of {NORMALIZATIONS}, found {normalize!r}")
+        return s_star, w, s_d
+
+
+def varying_scale_weights_dense(
+    z: np.ndarray, graph: FormationGraph, sbar: np.ndarray, d_dense: np.ndarray, *, normalize: str = "unit"
+) -> tuple[float, np.ndarray]:
+    """Literal dense ``w = M_hat^T (r - s* Sbar)`` with ``M_hat`` formed (paper eq. M_multiple).
+
+    ``d_dense`` is ``shape_matrix_d_hat(graph, sbar).toarray()``. O(|E_tri|^2): the
+    baseline and the cross-check for :class:`VaryingScaleOperator`.
+    """
+    m, t = graph.m, graph.n_tri
+    r_hat = half_sq_lengths(z, graph.tri_edges)
+    s_hat = np.zeros(t)
+    s_hat[:m] = sbar
+    s_n = float(r_hat @ d_dense @ r_hat)
+    s_d = float(s_hat @ d_dense @ r_hat)
+    s_star = s_n / s_d
+    ident = np.zeros((m, t))
+    ident[:, :m] = np.eye(m)
+    m_hat = s_d**2 * ident - s_d * np.outer(sbar, r_hat) @ (d_dense + d_dense.T) + s_n * np.outer(sbar, s_hat) @ d_dense
+    w = m_hat.T @ (r_hat[:m] - s_star * sbar)
+    if normalize == "unit":
+        w = w / s_d**2
+    return s_star, w
+
+
+def constant_scale_weights(z: np.ndarray, graph: FormationGraph, sbar: np.ndarray, scale: float) -> np.ndarray:
+    """``w = [r - s_c Sbar; 0]``: the constant-scale law ``u = -k R^T (r - s_c Sbar)``."""
+    w = np.zeros(graph.n_tri)
+    w[: graph.m] = half_sq_lengths(z, graph.edges) - scale * sbar
+    return w
+
+
+def saturate(u: np.ndarray, max_speed: float) -> tuple[np.ndarray, np.ndarray]:
+    """Scale each row of ``u`` (n, 2) down to norm ``max_speed``; returns (u, saturated mask)."""
+    speed = np.sqrt(u[:, 0] * u[:, 0] + u[:, 1] * u[:, 1])
+    over = speed > max_speed
+    if np.any(over):
+        u = u.copy()
+        u[over] *= (max_speed / speed[over])[:, None]
+    return u, over
+
+
+def formation_velocity(
+    z: np.ndarray,
+    graph: FormationGraph,
+    w: np.ndarray,
+    *,
+    gain: float,
+    axis_gains: np.ndarray | None,
+    max_speed: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """All agents' saturated velocities (n, 2) and the saturated mask: ``u = sat(-k Pi R_hat^T w)``."""
+    u = -gain * rigidity_transpose_apply(z, graph.tri_edges, w, graph.n)
+    if axis_gains is not None:
+        u = u * axis_gains
+    return saturate(u, max_speed)
+
+
+def agent_velocity(
+    i: int,
+    z: np.ndarray,
+    graph: FormationGraph,
+    w: np.ndarray,
+    *,
+    gain: float,
+    axis_gains: np.ndarray | None,
+    max_speed: float,
+) -> tuple[np.ndarray, bool]:
+    """Agent ``i``'s velocity from ``w`` and its G_tri neighbours' rows of ``z``.
+
+    Rows of ``z`` for agents outside ``i``'s G_tri neighbourhood are not read (they may
+    be NaN). Bit-identical to row ``i`` of :func:`formation_velocity`.
+    """
+    inc = graph.incident_tri(i)
+    edges = graph.tri_edges[inc]
+    u = -gain * rigidity_transpose_apply(z, edges, w[inc], graph.n)[i : i + 1]
+    if axis_gains is not None:
+        u = u * axis_gains[i : i + 1]
+    v, over = saturate(u, max_speed)
+    return v[0], bool(over[0])

@@ -1,0 +1,78 @@
+"""Run metrics (DESIGN.md §3 ``--json``): final scale, shape error, J, routes, convergence.
+
+``shape_error = |r - s Sbar| / |r|`` at the end with ``s`` the geometry's best-fit scale;
+``converged`` when it is below :data:`CONVERGED_TOL`; ``time_to_converge`` is the first
+sample time after which it stays below. ``similarity_error`` is the Procrustes distance to
+the desired points (None when the shape was given as lengths).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from formation.control import FormationLaw
+from formation.rigidity import half_sq_lengths
+from formation.scales import best_fit_scale
+from formation.shapes import similarity_error
+from formation.simulate import Trajectory
+
+__all__ = ["CONVERGED_TOL", "shape_error", "shape_error_series", "dos_series", "run_metrics"]
+
+CONVERGED_TOL = 1e-3
+
+
+def shape_error(z: np.ndarray, edges: np.ndarray, sbar: np.ndarray) -> tuple[float, float]:
+    """``(|r - s Sbar| / |r|, s)`` with ``s`` the best-fit scale of geometry ``z``."""
+    r = half_sq_lengths(z, edges)
+    s = best_fit_scale(r, sbar)
+    return float(np.linalg.norm(r - s * sbar) / np.linalg.norm(r)), s
+
+
+def shape_error_series(z: np.ndarray, edges: np.ndarray, sbar: np.ndarray) -> np.ndarray:
+    """(K,) shape error of each sample of ``z`` (K, n, 2)."""
+    return np.array([shape_error(zk, edges, sbar)[0] for zk in z])
+
+
+def dos_series(loss: np.ndarray) -> np.ndarray:
+    """Degree of similarity ``DOS = 1/L`` (inf where L = 0)."""
+    with np.errstate(divide="ignore"):
+        return 1.0 / loss
+
+
+def _time_to_converge(t: np.ndarray, err: np.ndarray, tol: float) -> float | None:
+    above = np.flatnonzero(err >= tol)
+    if above.size == 0:
+        return float(t[0])
+    last = int(above[-1])
+    return float(t[last + 1]) if last + 1 < len(t) else None
+
+
+def run_metrics(
+    traj: Trajectory, law: FormationLaw, *, shape_points: np.ndarray | None = None, tol: float = CONVERGED_TOL
+) -> dict[str, Any]:
+    """The metrics JSON object shared by ``simulate``, ``up`` and ``analyze``."""
+    edges, sbar = law.graph.edges, law.sbar
+    err = shape_error_series(traj.z, edges, sbar)
+    final_err, final_scale = shape_error(traj.z[-1], edges, sbar)
+    sim = similarity_error(traj.z[-1], shape_points) if shape_points is not None else None
+    return {
+        "final_scale": final_scale,
+        "shape_error": final_err,
+        "cost_J": traj.cost_j,
+        "normalize": law.spec.normalize,
+        "scale_mode": law.spec.mode,
+        "integrator": traj.integrator,
+        "route_lengths": [float(x) for x in traj.route_lengths],
+        "total_route": float(np.sum(traj.route_lengths)),
+        "optimal_constant_scale": law.optimal_constant_scale,
+        "converged": bool(final_err < tol),
+        "time_to_converge": _time_to_converge(traj.t, err, tol),
+        "similarity_error": None if sim is None else sim.error,
+        "mirrored": None if sim is None else sim.mirrored,
+        "saturation_fraction": float(np.mean(traj.saturated)) if traj.saturated.size else 0.0,
+        "ticks": int(len(traj.t) - 1),
+        "sim_time": float(traj.t[-1]),
+        "final_positions": [[float(x), float(y)] for x, y in traj.z[-1]],
+    }

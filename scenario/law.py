@@ -1,0 +1,35 @@
+"""The scenario's control law, built once the same way by simulator, coordinator and analysis."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from formation import FormationLaw
+from formation.gains import FinalScaleGains, final_scale_gains
+from formation.simulate import simulate_euler
+from scenario.model import Scenario
+
+__all__ = ["law_for", "final_gains_for"]
+
+
+def final_gains_for(scenario: Scenario, law: FormationLaw) -> FinalScaleGains:
+    """Per-axis gains ``Pi`` for ``scale = { final = lambda }``, corrected by Euler runs at the
+    scenario's own rate and duration (the discrete law the lockstep runtime executes)."""
+    c = scenario.control
+
+    def final_positions(candidate: FormationLaw) -> np.ndarray:
+        return simulate_euler(candidate, scenario.initial, duration=c.duration, dt=c.dt).z[-1]
+
+    return final_scale_gains(law, scenario.initial, float(c.law.value), simulate=final_positions)  # type: ignore[arg-type]
+
+
+def law_for(scenario: Scenario) -> FormationLaw:
+    """The FormationLaw of ``scenario``, with ``Pi`` solved for when the mode is ``"final"``.
+
+    Raises FinalScaleUnreachableError (a ValueError) when the requested final scale cannot
+    be reached.
+    """
+    law = FormationLaw(scenario.graph, scenario.shape_sq, scenario.control.law, z0=scenario.initial)
+    if scenario.control.law.mode == "final":
+        law = law.with_axis_gains(final_gains_for(scenario, law).axis_gains)
+    return law

@@ -1,0 +1,322 @@
+"""Load and validate scenario TOML files with messages that name the key (DESIGN.md §3).
+
+Unknown keys are errors; ids are 1-based; every number must be finite. Command-line
+overrides (``--scale``, ``--duration``, ...) beat the file and enter the scenario hash, so
+processes started with different overrides refuse each other's messages.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import tomllib
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from formation import FormationError, LawSpec, build_graph
+from formation.shapes import check_not_collinear, realize_shape, shape_from_points
+from scenario.model import (
+    BusTable,
+    ControlConfig,
+    MavlinkTable,
+    Scenario,
+    TargetConfig,
+    VehicleTable,
+)
+
+__all__ = ["ScenarioError", "load_scenario", "parse_scenario", "parse_scale", "OVERRIDE_KEYS"]
+
+TABLES = {
+    "formation": {"agents", "edges", "shape_sq", "shape_points", "initial"},
+    "control": {"scale", "normalize", "gain", "rate_hz", "max_speed", "duration"},
+    "target": {"position", "bearing_noise_deg", "rate_hz", "seed"},
+    "bus": {"mode", "stale_ticks", "stale_s"},
+    "vehicle": {"model"},
+    "mavlink": {"url", "endpoints", "sysids", "bridge_sysid", "bridge_compid", "origin",
+                "altitude", "setpoint_hz", "stale_after", "autopilot"},
+}
+OVERRIDE_KEYS = ("scale", "normalize", "duration", "rate_hz", "gain", "max_speed", "mode")
+
+
+class ScenarioError(ValueError):
+    """A scenario file is missing, malformed or asks for something impossible."""
+
+
+def _num(tbl: dict[str, Any], key: str, where: str, default: float | None = None, *, positive: bool = False) -> float:
+    if key not in tbl:
+        if default is None:
+            raise ScenarioError(f"[{where}] {key}: required, missing")
+        return default
+    v = tbl[key]
+    if isinstance(v, bool) or not isinstance(v, int | float):
+        raise ScenarioError(f"[{where}] {key}: expected a number, found {type(v).__name__} {v!r}")
+    if not math.isfinite(v):
+        raise ScenarioError(f"[{where}] {key}: must be finite, found {v}")
+    if positive and v <= 0:
+        raise ScenarioError(f"[{where}] {key}: must be > 0, found {v}")
+    return float(v)
+
+
+def _points(v: Any, key: str, count: int | None) -> np.ndarray:
+    if not isinstance(v, list) or not all(isinstance(p, list) and len(p) == 2 for p in v):
+        raise ScenarioError(f"[formation] {key}: expected a list of [x, y] pairs")
+    for i, p in enumerate(v):
+        for c in p:
+            if isinstance(c, bool) or not isinstance(c, int | float) or not math.isfinite(c):
+                raise ScenarioError(f"[formation] {key}[{i}]: expected finite numbers, found {p!r}")
+    if count is not None and len(v) != count:
+        raise ScenarioError(f"[formation] {key}: expected {count} points (one per agent), found {len(v)}")
+    return np.array(v, dtype=float)
+
+
+def parse_scale(v: Any) -> tuple[str, float | None]:
+    """``scale`` value → (mode, value): "varying", "optimal-constant", a number, or {final = x}."""
+    if isinstance(v, str):
+        if v in ("varying", "optimal-constant"):
+            return v, None
+        try:
+            return parse_scale(float(v))
+        except ValueError:
+            pass
+        raise ScenarioError(f'[control] scale: expected "varying", "optimal-constant", a number or {{ final = x }}, found {v!r}')
+    if isinstance(v, dict):
+        if set(v) != {"final"}:
+            raise ScenarioError(f"[control] scale: a table must be {{ final = lambda }}, found keys {sorted(v)}")
+        f = v["final"]
+        if isinstance(f, bool) or not isinstance(f, int | float) or not math.isfinite(f) or f <= 0:
+            raise ScenarioError(f"[control] scale.final: must be a positive finite number, found {f!r}")
+        return "final", float(f)
+    if isinstance(v, bool) or not isinstance(v, int | float):
+        raise ScenarioError(f"[control] scale: expected a string, number or table, found {type(v).__name__}")
+    if not math.isfinite(v) or v <= 0:
+        raise ScenarioError(f"[control] scale: a fixed scale must be positive and finite, found {v}")
+    return "fixed", float(v)
+
+
+def _formation(tbl: dict[str, Any]) -> tuple[Any, np.ndarray, np.ndarray | None, np.ndarray]:
+    n = tbl.get("agents")
+    if isinstance(n, bool) or not isinstance(n, int):
+        raise ScenarioError(f"[formation] agents: expected an integer, found {n!r}")
+    if n < 3:
+        raise ScenarioError(f"[formation] agents: a formation needs at least 3 agents, found {n}")
+    edges = tbl.get("edges")
+    if not isinstance(edges, list) or not all(
+        isinstance(e, list) and len(e) == 2 and all(isinstance(x, int) and not isinstance(x, bool) for x in e)
+        for e in edges
+    ):
+        raise ScenarioError("[formation] edges: expected a list of [i, j] pairs of 1-based agent ids")
+    for k, (a, b) in enumerate(edges):
+        for v in (a, b):
+            if not 1 <= v <= n:
+                raise ScenarioError(f"[formation] edges[{k}] joins agent {v}, but the scenario has {n} agents")
+    try:
+        graph = build_graph(n, [[a - 1, b - 1] for a, b in edges])
+    except FormationError as exc:
+        raise ScenarioError(f"[formation] edges: {exc}") from None
+    if ("shape_sq" in tbl) == ("shape_points" in tbl):
+        raise ScenarioError("[formation]: give exactly one of shape_sq or shape_points")
+    points = None
+    if "shape_points" in tbl:
+        points = _points(tbl["shape_points"], "shape_points", n)
+        _guard(lambda: check_not_collinear(points, what="[formation] shape_points"))
+        sbar = shape_from_points(points, graph.edges)
+    else:
+        sq = tbl["shape_sq"]
+        if not isinstance(sq, list) or len(sq) != graph.m:
+            found = len(sq) if isinstance(sq, list) else type(sq).__name__
+            raise ScenarioError(f"[formation] shape_sq: expected {graph.m} squared lengths (one per edge), found {found}")
+        for k, s in enumerate(sq):
+            if isinstance(s, bool) or not isinstance(s, int | float) or not math.isfinite(s) or s <= 0:
+                raise ScenarioError(f"[formation] shape_sq[{k}]: must be a positive finite number, found {s!r}")
+        sbar = np.array(sq, dtype=float)
+        realized = _guard(lambda: realize_shape(sbar, graph.edges, n))
+        _guard(lambda: check_not_collinear(realized, what="[formation] shape_sq: the realised desired positions"))
+    if "initial" not in tbl:
+        raise ScenarioError("[formation] initial: required, missing")
+    initial = _points(tbl["initial"], "initial", n)
+    _guard(lambda: check_not_collinear(initial, what="[formation] initial positions"))
+    return graph, sbar, points, initial
+
+
+def _guard(fn: Any) -> Any:
+    try:
+        return fn()
+    except FormationError as exc:
+        msg = str(exc)
+        raise ScenarioError(msg if msg.startswith("[") else f"[formation] {msg}") from None
+
+
+def _control(tbl: dict[str, Any]) -> ControlConfig:
+    mode, value = parse_scale(tbl.get("scale", "varying"))
+    normalize = tbl.get("normalize", "unit")
+    if normalize not in ("unit", "paper"):
+        raise ScenarioError(f'[control] normalize: expected "unit" or "paper", found {normalize!r}')
+    law = LawSpec(
+        mode=mode, value=value, normalize=normalize,
+        gain=_num(tbl, "gain", "control", 1.0, positive=True),
+        max_speed=_num(tbl, "max_speed", "control", 2.0, positive=True),
+    )
+    return ControlConfig(
+        law=law,
+        rate_hz=_num(tbl, "rate_hz", "control", 50.0, positive=True),
+        duration=_num(tbl, "duration", "control", 40.0, positive=True),
+    )
+
+
+def _target(tbl: dict[str, Any]) -> TargetConfig:
+    pos = tbl.get("position")
+    if (
+        not isinstance(pos, list) or len(pos) != 2
+        or not all(isinstance(c, int | float) and not isinstance(c, bool) and math.isfinite(c) for c in pos)
+    ):
+        raise ScenarioError(f"[target] position: expected [x, y] finite numbers, found {pos!r}")
+    rate = _num(tbl, "rate_hz", "target", positive=True) if "rate_hz" in tbl else None
+    seed = tbl.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ScenarioError(f"[target] seed: expected a non-negative integer, found {seed!r}")
+    return TargetConfig(
+        position=(float(pos[0]), float(pos[1])),
+        bearing_noise_deg=_num(tbl, "bearing_noise_deg", "target", 1.0, positive=True),
+        rate_hz=rate, seed=seed,
+    )
+
+
+def _bus(tbl: dict[str, Any]) -> BusTable:
+    mode = tbl.get("mode", "lockstep")
+    if mode not in ("lockstep", "realtime"):
+        raise ScenarioError(f'[bus] mode: expected "lockstep" or "realtime", found {mode!r}')
+    ticks = tbl.get("stale_ticks", 3)
+    if isinstance(ticks, bool) or not isinstance(ticks, int) or ticks < 1:
+        raise ScenarioError(f"[bus] stale_ticks: expected an integer >= 1, found {ticks!r}")
+    return BusTable(mode=mode, stale_ticks=ticks, stale_s=_num(tbl, "stale_s", "bus", 2.0, positive=True))
+
+
+def _str_list(tbl: dict[str, Any], key: str, count: int) -> tuple[str, ...]:
+    v = tbl.get(key, [])
+    if not isinstance(v, list) or not all(isinstance(x, str) and x for x in v):
+        raise ScenarioError(f"[mavlink] {key}: expected a list of connection strings")
+    if v and len(v) != count:
+        raise ScenarioError(f"[mavlink] {key}: expected {count} entries (one per agent), found {len(v)}")
+    return tuple(v)
+
+
+def _mavlink(tbl: dict[str, Any], n: int) -> MavlinkTable:
+    sysids = tbl.get("sysids", [])
+    if not isinstance(sysids, list) or not all(isinstance(s, int) and not isinstance(s, bool) and 1 <= s <= 254 for s in sysids):
+        raise ScenarioError(f"[mavlink] sysids: expected integers in 1..254, found {sysids!r}")
+    if sysids and len(sysids) != n:
+        raise ScenarioError(f"[mavlink] sysids: expected {n} entries (one per agent), found {len(sysids)}")
+    if len(set(sysids)) != len(sysids):
+        raise ScenarioError(f"[mavlink] sysids: must be distinct, found {sysids!r}")
+    origin = tbl.get("origin", list(MavlinkTable.origin))
+    if not isinstance(origin, list) or len(origin) != 3 or not all(
+        isinstance(c, int | float) and not isinstance(c, bool) and math.isfinite(c) for c in origin
+    ):
+        raise ScenarioError(f"[mavlink] origin: expected [lat_deg, lon_deg, alt_m], found {origin!r}")
+    if not (-90 <= origin[0] <= 90 and -180 <= origin[1] <= 180):
+        raise ScenarioError(f"[mavlink] origin: latitude/longitude out of range, found {origin!r}")
+    setpoint_hz = _num(tbl, "setpoint_hz", "mavlink", 20.0, positive=True)
+    if setpoint_hz < 10:
+        raise ScenarioError(f"[mavlink] setpoint_hz: must be >= 10 (PX4 and ArduPilot time out on slower streams), found {setpoint_hz}")
+    autopilot = tbl.get("autopilot", "ardupilot")
+    if autopilot not in ("ardupilot", "px4"):
+        raise ScenarioError(f'[mavlink] autopilot: expected "ardupilot" or "px4", found {autopilot!r}')
+    ids = {}
+    for key in ("bridge_sysid", "bridge_compid"):
+        v = tbl.get(key, getattr(MavlinkTable, key))
+        if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= 255:
+            raise ScenarioError(f"[mavlink] {key}: expected an integer in 1..255, found {v!r}")
+        ids[key] = v
+    url = tbl.get("url")
+    if url is not None and (not isinstance(url, str) or not url):
+        raise ScenarioError(f"[mavlink] url: expected a pymavlink connection string, found {url!r}")
+    return MavlinkTable(
+        url=url, endpoints=_str_list(tbl, "endpoints", n), sysids=tuple(sysids), **ids,
+        origin=(float(origin[0]), float(origin[1]), float(origin[2])),
+        altitude=_num(tbl, "altitude", "mavlink", 10.0, positive=True), setpoint_hz=setpoint_hz,
+        stale_after=_num(tbl, "stale_after", "mavlink", 0.5, positive=True), autopilot=autopilot,
+    )
+
+
+def _apply_overrides(doc: dict[str, Any], overrides: dict[str, Any]) -> None:
+    for key, value in overrides.items():
+        if value is None:
+            continue
+        if key not in OVERRIDE_KEYS:
+            raise ScenarioError(f"unknown override {key!r}; known: {', '.join(OVERRIDE_KEYS)}")
+        table = "bus" if key == "mode" else "control"
+        doc.setdefault(table, {})[key] = value
+
+
+def _check_keys(doc: dict[str, Any]) -> None:
+    for key, value in doc.items():
+        if key == "name":
+            if not isinstance(value, str) or not value or any(c in value for c in "/*$#? "):
+                raise ScenarioError(f"name: expected a non-empty string without / * $ # ? or spaces, found {value!r}")
+            continue
+        if key not in TABLES:
+            raise ScenarioError(f"unknown key {key!r} at top level; known: name, {', '.join(TABLES)}")
+        if not isinstance(value, dict):
+            raise ScenarioError(f"[{key}]: expected a table, found {type(value).__name__}")
+        unknown = sorted(set(value) - TABLES[key])
+        if unknown:
+            raise ScenarioError(f"[{key}] unknown key {unknown[0]!r}; known: {', '.join(sorted(TABLES[key]))}")
+    if "formation" not in doc:
+        raise ScenarioError("[formation]: required table, missing")
+
+
+def scenario_hash(text: str, overrides: dict[str, Any]) -> str:
+    """16 hex digits of SHA-256 over the file text and the effective overrides."""
+    clean = {k: v for k, v in sorted(overrides.items()) if v is not None}
+    blob = text.encode() + b"\0" + json.dumps(clean, sort_keys=True).encode()
+    return hashlib.sha256(blob).hexdigest()[:16]
+
+
+def parse_scenario(text: str, *, source: str = "<string>", overrides: dict[str, Any] | None = None) -> Scenario:
+    """Parse and validate scenario TOML text; raise ScenarioError naming the key."""
+    overrides = dict(overrides or {})
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"not valid TOML: {exc}") from None
+    _check_keys(doc)
+    _apply_overrides(doc, overrides)
+    _check_keys(doc)
+    graph, sbar, points, initial = _formation(doc["formation"])
+    control = _control(doc.get("control", {}))
+    if control.law.mode == "fixed" and control.law.value is not None and control.law.value <= 0:
+        raise ScenarioError("[control] scale: must be positive")
+    return Scenario(
+        name=doc.get("name", Path(source).stem if source != "<string>" else "scenario"),
+        source=source, text=text, hash=scenario_hash(text, overrides),
+        graph=graph, shape_sq=sbar, shape_points=points, initial=initial, control=control,
+        target=_target(doc["target"]) if "target" in doc else None,
+        bus=_bus(doc.get("bus", {})), vehicle=_vehicle(doc.get("vehicle", {})),
+        mavlink=_mavlink(doc.get("mavlink", {}), graph.n),
+        overrides={k: v for k, v in overrides.items() if v is not None},
+    )
+
+
+def _vehicle(tbl: dict[str, Any]) -> VehicleTable:
+    model = tbl.get("model", "kinematic")
+    if model not in ("kinematic", "mavlink"):
+        raise ScenarioError(f'[vehicle] model: expected "kinematic" or "mavlink", found {model!r}')
+    return VehicleTable(model=model)
+
+
+def load_scenario(path: str | Path, *, overrides: dict[str, Any] | None = None) -> Scenario:
+    """Read and validate a scenario file; ScenarioError names the file and the key."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ScenarioError(f"{p}: no such scenario file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ScenarioError(f"{p}: cannot read: {exc}") from None
+    try:
+        return parse_scenario(text, source=str(p), overrides=overrides)
+    except ScenarioError as exc:
+        raise ScenarioError(f"{p}: {exc}") from None

@@ -1,0 +1,97 @@
+"""The typed scenario (DESIGN.md §3): one file that every process loads."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from formation import FormationGraph, LawSpec
+
+__all__ = ["Scenario", "ControlConfig", "TargetConfig", "BusTable", "MavlinkTable", "VehicleTable"]
+
+
+@dataclass(frozen=True)
+class ControlConfig:
+    """``[control]``: the law, its rate and duration."""
+
+    law: LawSpec
+    rate_hz: float = 50.0
+    duration: float = 40.0
+
+    @property
+    def dt(self) -> float:
+        """Tick period, s."""
+        return 1.0 / self.rate_hz
+
+
+@dataclass(frozen=True)
+class TargetConfig:
+    """``[target]``: a stationary target for bearing-only localisation."""
+
+    position: tuple[float, float]
+    bearing_noise_deg: float = 1.0
+    rate_hz: float | None = None  # None: one bearing per control tick
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class BusTable:
+    """``[bus]``: tick mode and staleness timeouts (DESIGN.md §2)."""
+
+    mode: str = "lockstep"
+    stale_ticks: int = 3  # realtime: data older than this many ticks -> HOLD
+    stale_s: float = 2.0  # lockstep: waiting longer than this -> HOLD
+
+
+@dataclass(frozen=True)
+class VehicleTable:
+    """``[vehicle]``: the agents' vehicle model."""
+
+    model: str = "kinematic"  # "kinematic" single integrator | "mavlink" autopilot feedback
+
+
+@dataclass(frozen=True)
+class MavlinkTable:
+    """``[mavlink]``: the bridge's links and frames (issue: MAVLink bridge)."""
+
+    url: str | None = None
+    endpoints: tuple[str, ...] = ()
+    sysids: tuple[int, ...] = ()
+    bridge_sysid: int = 255
+    bridge_compid: int = 191
+    origin: tuple[float, float, float] = (47.397742, 8.545594, 488.0)
+    altitude: float = 10.0
+    setpoint_hz: float = 20.0
+    stale_after: float = 0.5
+    autopilot: str = "ardupilot"
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A validated scenario. Agent ids on the wire are 1-based; arrays here are 0-based."""
+
+    name: str
+    source: str
+    text: str
+    hash: str
+    graph: FormationGraph
+    shape_sq: np.ndarray
+    shape_points: np.ndarray | None
+    initial: np.ndarray
+    control: ControlConfig
+    target: TargetConfig | None
+    bus: BusTable
+    vehicle: VehicleTable
+    mavlink: MavlinkTable
+    overrides: dict[str, object] = field(default_factory=dict)
+
+    @property
+    def n(self) -> int:
+        """Number of agents."""
+        return self.graph.n
+
+    @property
+    def ticks(self) -> int:
+        """Number of control ticks in ``duration``."""
+        return int(round(self.control.duration * self.control.rate_hz))

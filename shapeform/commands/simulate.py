@@ -1,0 +1,97 @@
+"""`shapeform simulate` (in-process reference run) and `shapeform scan` (J over constant scales)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from typing import Any
+
+import numpy as np
+
+from formation import FormationError
+from scenario import ScenarioError
+from shapeform.commands.scenario_args import add_scenario_args, fail, scenario_from_args
+from shapeform.reference import INTEGRATORS, reference_run
+from shapeform.report import format_metrics
+
+__all__ = ["register", "run_simulate", "run_scan", "parse_range"]
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser("simulate", help="run a scenario in-process (the reference)")
+    add_scenario_args(p)
+    p.add_argument("--integrator", choices=INTEGRATORS, default="ode", help="adaptive ODE (default) or Euler at 1/rate_hz")
+    p.add_argument("--json", action="store_true", help="print one JSON object of metrics")
+    p.set_defaults(func=run_simulate)
+
+    q = sub.add_parser("scan", help="cost J_c for a range of constant scales, next to J_v and s_c*")
+    add_scenario_args(q)
+    q.add_argument("--scales", default="0.1:0.9:0.1", help="START:STOP:STEP, inclusive (default 0.1:0.9:0.1)")
+    q.add_argument("--integrator", choices=INTEGRATORS, default="ode")
+    q.add_argument("--json", action="store_true")
+    q.set_defaults(func=run_scan)
+
+
+def run_simulate(args: argparse.Namespace) -> int:
+    try:
+        scenario = scenario_from_args(args)
+        _, _, metrics = reference_run(scenario, integrator=args.integrator)
+    except (ScenarioError, FormationError) as exc:
+        return fail(str(exc))
+    if args.json:
+        print(json.dumps(metrics))
+    else:
+        print(format_metrics(metrics, title=f"simulate {scenario.name} ({args.integrator})"))
+    return 0
+
+
+def parse_range(text: str) -> list[float]:
+    """``START:STOP:STEP`` → the values, STOP included (to within STEP/1000)."""
+    try:
+        start, stop, step = (float(x) for x in text.split(":"))
+    except ValueError:
+        raise ScenarioError(f"--scales: expected START:STOP:STEP, found {text!r}") from None
+    if step <= 0 or start <= 0 or stop < start:
+        raise ScenarioError(f"--scales: need 0 < START <= STOP and STEP > 0, found {text!r}")
+    count = int(np.floor((stop - start) / step + 1e-3)) + 1
+    return [round(start + k * step, 12) for k in range(count)]
+
+
+def run_scan(args: argparse.Namespace) -> int:
+    try:
+        scales = parse_range(args.scales)
+        args.scale = "varying"
+        base = scenario_from_args(args)
+        _, _, varying = reference_run(base, integrator=args.integrator)
+        rows: list[dict[str, Any]] = []
+        for s in scales:
+            args.scale = repr(s)
+            _, _, m = reference_run(scenario_from_args(args), integrator=args.integrator)
+            rows.append({"scale": s, "cost_J": m["cost_J"], "total_route": m["total_route"], "final_scale": m["final_scale"]})
+        args.scale = "optimal-constant"
+        _, _, opt = reference_run(scenario_from_args(args), integrator=args.integrator)
+    except (ScenarioError, FormationError) as exc:
+        return fail(str(exc))
+    result = {
+        "scenario": base.name,
+        "optimal_constant_scale": opt["optimal_constant_scale"],
+        "J_c_optimal": opt["cost_J"],
+        "route_c_optimal": opt["total_route"],
+        "J_v": varying["cost_J"],
+        "route_v": varying["total_route"],
+        "final_scale_v": varying["final_scale"],
+        "argmin_scan": min(rows, key=lambda r: r["cost_J"])["scale"],
+        "constant": rows,
+    }
+    print(json.dumps(result) if args.json else _scan_table(result))
+    return 0
+
+
+def _scan_table(res: dict[str, Any]) -> str:
+    lines = [f"scan {res['scenario']}: constant scale s_c against cost J_c", f"{'s_c':>8} {'J_c':>12} {'route':>10}"]
+    for row in res["constant"]:
+        mark = "  <- least" if row["scale"] == res["argmin_scan"] else ""
+        lines.append(f"{row['scale']:>8.3f} {row['cost_J']:>12.6g} {row['total_route']:>10.4f}{mark}")
+    lines.append(f"s_c* = {res['optimal_constant_scale']:.6g}: J_c = {res['J_c_optimal']:.6g}, route {res['route_c_optimal']:.4f}")
+    lines.append(f"varying scale: J_v = {res['J_v']:.6g}, route {res['route_v']:.4f}, final scale {res['final_scale_v']:.6g}")
+    return "\n".join(lines)

@@ -1,0 +1,31 @@
+"""The in-process reference run of a scenario (what `simulate` prints and `up` is compared to)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from formation import FormationLaw
+from formation.metrics import run_metrics
+from formation.simulate import Trajectory, simulate_euler, simulate_ode
+from scenario import Scenario
+from scenario.law import law_for
+
+__all__ = ["INTEGRATORS", "reference_run"]
+
+INTEGRATORS = ("ode", "euler")
+
+
+def reference_run(scenario: Scenario, *, integrator: str = "ode") -> tuple[FormationLaw, Trajectory, dict[str, Any]]:
+    """Run the scenario in-process; returns the law, the trajectory and the metrics dict."""
+    law = law_for(scenario)
+    c = scenario.control
+    if integrator == "ode":
+        traj = simulate_ode(law, scenario.initial, duration=c.duration, sample_dt=c.dt)
+    elif integrator == "euler":
+        traj = simulate_euler(law, scenario.initial, duration=c.duration, dt=c.dt)
+    else:
+        raise ValueError(f"integrator must be one of {INTEGRATORS}, found {integrator!r}")
+    metrics = run_metrics(traj, law, shape_points=scenario.shape_points)
+    metrics["scenario"] = scenario.name
+    metrics["scenario_hash"] = scenario.hash
+    return law, traj, metrics

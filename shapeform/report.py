@@ -1,0 +1,43 @@
+"""Human-readable summaries of the metrics JSON (shared by simulate, up, analyze, demo)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+__all__ = ["format_metrics"]
+
+_ROWS = (
+    ("scale mode", "scale_mode", "{}"),
+    ("normalize", "normalize", "{}"),
+    ("integrator", "integrator", "{}"),
+    ("optimal constant scale s_c*", "optimal_constant_scale", "{:.6g}"),
+    ("final scale", "final_scale", "{:.6g}"),
+    ("shape error |r - sS|/|r|", "shape_error", "{:.3e}"),
+    ("similarity error (Procrustes)", "similarity_error", "{:.3e}"),
+    ("mirrored", "mirrored", "{}"),
+    ("cost J", "cost_J", "{:.6g}"),
+    ("total route, m", "total_route", "{:.4f}"),
+    ("converged", "converged", "{}"),
+    ("time to converge, s", "time_to_converge", "{:.3f}"),
+    ("speed saturation, fraction", "saturation_fraction", "{:.3f}"),
+    ("ticks", "ticks", "{}"),
+    ("simulated time, s", "sim_time", "{:.3f}"),
+    ("target estimate", "target_estimate", "{}"),
+    ("target error, m", "target_error", "{:.4g}"),
+    ("det I (final)", "fim_det_final", "{:.4g}"),
+)
+
+
+def format_metrics(metrics: dict[str, Any], *, title: str) -> str:
+    """A two-column table of the metrics that are present."""
+    lines = [title, "-" * len(title)]
+    for label, key, fmt in _ROWS:
+        if key not in metrics:
+            continue
+        value = metrics[key]
+        text = "n/a" if value is None else fmt.format(value)
+        lines.append(f"{label:<32} {text}")
+    if "route_lengths" in metrics:
+        routes = ", ".join(f"{x:.3f}" for x in metrics["route_lengths"])
+        lines.append(f"{'route per agent, m':<32} {routes}")
+    return "\n".join(lines)
