@@ -1,0 +1,327 @@
+"""Every message on the bus: one frozen msgspec struct per type, encoded as JSON.
+
+DESIGN.md §2 (processes and the bus). Frames and units: the formation plane has
+``x`` = north and ``y`` = east, in metres; velocities are m/s in the same axes; vehicle
+altitudes follow local NED (``z`` down) about the scenario origin. Times are ns since
+the Unix epoch. Every message starts with the common header of :class:`Message`.
+
+Decoding (with validation, freshness and sender checks) lives in ``protocols.codec``;
+the key a type travels on lives in ``protocols.keys``. Constructing a struct checks that
+every float is finite and the cross-field invariants below (``MessageError``); range
+constraints (``Meta``) are checked when a payload is decoded.
+"""
+
+import math
+from typing import Annotated, Any, Literal
+
+import msgspec
+
+from protocols.errors import MessageError
+
+__all__ = [
+    "MAX_ABS_METRES",
+    "MAX_ABS_SPEED",
+    "MAX_AGENTS",
+    "SCHEMA_PREFIX",
+    "Message",
+    "State",
+    "Command",
+    "Gains",
+    "Bearing",
+    "Estimate",
+    "Setpoint",
+    "Vehicle",
+    "Status",
+    "MESSAGE_TYPES",
+    "GAINS_MODES",
+    "schema_name",
+    "json_schema",
+    "message_type",
+]
+
+#: Largest accepted |position| or |altitude|, m. Anything beyond is absurd for a UAV team.
+MAX_ABS_METRES = 1e9
+#: Largest accepted |velocity| component, m/s.
+MAX_ABS_SPEED = 1e9
+#: Largest accepted agent id (ids are 1-based).
+MAX_AGENTS = 10_000
+#: Prefix of every schema name: ``shapeform.<Type>``.
+SCHEMA_PREFIX = "shapeform."
+#: Values of :attr:`Gains.mode`.
+GAINS_MODES = ("varying", "optimal-constant", "fixed", "final")
+
+
+def _d(text: str) -> msgspec.Meta:
+    """A field description that ends up in the exported JSON Schema."""
+    return msgspec.Meta(description=text)
+
+
+Metres = Annotated[float, msgspec.Meta(ge=-MAX_ABS_METRES, le=MAX_ABS_METRES)]
+Speed = Annotated[float, msgspec.Meta(ge=-MAX_ABS_SPEED, le=MAX_ABS_SPEED)]
+AgentId = Annotated[int, msgspec.Meta(ge=1, le=MAX_AGENTS)]
+SysId = Annotated[int, msgspec.Meta(ge=1, le=255)]
+Count = Annotated[int, msgspec.Meta(ge=0)]
+Text = Annotated[str, msgspec.Meta(max_length=256)]
+Cov2 = Annotated[list[float], msgspec.Meta(min_length=4, max_length=4)]
+Positive = Annotated[float, msgspec.Meta(gt=0.0)]
+Latitude = Annotated[float, msgspec.Meta(ge=-90.0, le=90.0)]
+Longitude = Annotated[float, msgspec.Meta(ge=-180.0, le=180.0)]
+
+
+def _check_finite(msg: "Message") -> None:
+    """Raise MessageError if any float in ``msg`` (also inside lists and dicts) is NaN/Inf."""
+    for name in msg.__struct_fields__:
+        value = getattr(msg, name)
+        if isinstance(value, float):
+            values: Any = (value,)
+        elif isinstance(value, list):
+            values = value
+        elif isinstance(value, dict):
+            values = value.values()
+        else:
+            continue
+        for v in values:
+            if isinstance(v, float) and not math.isfinite(v):
+                raise MessageError(f"{type(msg).__name__}.{name}: non-finite value {v!r}")
+
+
+class Message(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """Common header carried by every message (build it with ``codec.Stamper``)."""
+
+    sender: Annotated[
+        str,
+        msgspec.Meta(pattern=r"^[a-z][a-z0-9-]{0,63}$"),
+        _d('publishing process: "agent-<i>", "coordinator", "localizer", "bridge", "recorder"'),
+    ]
+    tick: Annotated[Count, _d("control tick k (0-based); t = k * dt of simulated time")]
+    t_ns: Annotated[Count, _d("sender wall-clock time, ns since the Unix epoch")]
+    seq: Annotated[Count, _d("per-sender, per-key sequence number: 0, 1, 2, ... per boot")]
+    boot: Annotated[
+        int,
+        msgspec.Meta(ge=0, lt=2**53),
+        _d("random id picked at process start; a new boot resets seq tracking"),
+    ]
+    scenario: Annotated[
+        str,
+        msgspec.Meta(pattern=r"^[0-9a-f]{1,128}$"),
+        _d("hash of the scenario file the sender loaded, lowercase hex"),
+    ]
+
+    def __post_init__(self) -> None:
+        _check_finite(self)
+
+
+class State(Message, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """Agent ``i``'s position at tick k (published on ``agent/<i>/state``)."""
+
+    agent: Annotated[AgentId, _d("1-based agent id; equals <i> in the key")]
+    x: Annotated[Metres, _d("position, m, north (formation plane)")]
+    y: Annotated[Metres, _d("position, m, east (formation plane)")]
+    vx: Annotated[Speed, _d("last applied velocity, m/s, north")]
+    vy: Annotated[Speed, _d("last applied velocity, m/s, east")]
+    hold: Annotated[bool, _d("true while the agent is in HOLD (zero velocity)")]
+    hold_reason: Annotated[Text | None, _d("why the agent holds; null when not holding")] = None
+    source: Annotated[
+        Literal["model", "vehicle"],
+        _d('"model": integrated in-process; "vehicle": autopilot-reported position'),
+    ] = "model"
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.hold and self.hold_reason is None:
+            raise MessageError("State: hold=true needs a hold_reason")
+
+
+class Command(Message, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """Velocity command u_i(k) computed by agent ``i`` (on ``agent/<i>/cmd``)."""
+
+    agent: Annotated[AgentId, _d("1-based agent id; equals <i> in the key")]
+    vx: Annotated[Speed, _d("commanded velocity after saturation, m/s, north")]
+    vy: Annotated[Speed, _d("commanded velocity after saturation, m/s, east")]
+    saturated: Annotated[bool, _d("true when max_speed limited this command")]
+    hold: Annotated[bool, _d("true in HOLD; then vx = vy = 0")]
+    reason: Annotated[Text | None, _d("why the agent holds; null when not holding")] = None
+    gains_tick: Annotated[
+        Count | None, _d("tick of the gains used (realtime may lag); null when none")
+    ] = None
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.hold and (self.vx != 0.0 or self.vy != 0.0):
+            raise MessageError("Command: hold=true needs vx = vy = 0")
+        if self.hold and self.reason is None:
+            raise MessageError("Command: hold=true needs a reason")
+
+
+class Gains(Message, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """Coordinator output for tick k (on ``coordinator/gains``), DESIGN.md §1."""
+
+    mode: Annotated[
+        Literal["varying", "optimal-constant", "fixed", "final"],
+        _d("scale law: time-varying s*, optimal constant s_c*, a fixed number, or final (Pi)"),
+    ]
+    scale: Annotated[float, _d("scale Theta used at this tick (dimensionless)")]
+    weights: Annotated[
+        list[float],
+        _d("one weight w_k per G_tri edge, in the scenario's canonical G_tri edge order"),
+    ]
+    axis_gains: Annotated[
+        list[Positive], _d("a_1..a_2n of Pi = diag(a): x then y per agent (all 1 if unused)")
+    ]
+    hold: Annotated[bool, _d("true when agents must hold (weights are then meaningless)")]
+    missing: Annotated[list[AgentId], _d("agents whose state for this tick was missing")]
+    normalize: Annotated[
+        Literal["unit", "paper"] | None, _d('gain normalisation of "varying"; null otherwise')
+    ] = None
+    mismatch: Annotated[
+        float | None, _d("L = |R^T (r - Theta Sbar)|^2 at this tick, m^6; null if unknown")
+    ] = None
+    reason: Annotated[Text | None, _d("why hold is set; null when not holding")] = None
+
+
+class Bearing(Message, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """A bearing measurement of the target by agent ``i`` (on ``agent/<i>/bearing``)."""
+
+    agent: Annotated[AgentId, _d("1-based id of the sensing agent; equals <i> in the key")]
+    x: Annotated[Metres, _d("sensor position, m, north")]
+    y: Annotated[Metres, _d("sensor position, m, east")]
+    bearing_rad: Annotated[
+        float,
+        msgspec.Meta(ge=-math.pi, le=math.pi),
+        _d("atan2(target_y - y, target_x - x) + noise, rad, in [-pi, pi]"),
+    ]
+    sigma_rad: Annotated[
+        float, msgspec.Meta(gt=0.0, le=math.pi), _d("bearing noise standard deviation, rad")
+    ]
+
+
+class Estimate(Message, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """Bearing-only target estimate at tick k (on ``localizer/estimate``), DESIGN.md §1.
+
+    ``x``, ``y``, ``cov`` are all null when ``observable`` is false (with a reason);
+    the fused triple is all set or all null.
+    """
+
+    observable: Annotated[bool, _d("false for a singular (e.g. collinear) geometry")]
+    reason: Annotated[Text | None, _d("why unobservable; null when observable")] = None
+    x: Annotated[Metres | None, _d("ML estimate from this tick's bearings, m, north")] = None
+    y: Annotated[Metres | None, _d("ML estimate from this tick's bearings, m, east")] = None
+    cov: Annotated[Cov2 | None, _d("covariance I^-1, row-major 2x2, m^2")] = None
+    fused_x: Annotated[Metres | None, _d("estimate fused over time, m, north")] = None
+    fused_y: Annotated[Metres | None, _d("estimate fused over time, m, east")] = None
+    fused_cov: Annotated[Cov2 | None, _d("fused covariance, row-major 2x2, m^2")] = None
+    det_fim: Annotated[float | None, _d("det of this tick's Fisher information, m^-4")] = None
+    dos_equilateral: Annotated[
+        float | None, _d("degree of similarity of the sensors to an equilateral triangle")
+    ] = None
+    sensors: Annotated[Count, _d("number of bearings used")] = 0
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        point = (self.x, self.y, self.cov)
+        if self.observable and any(v is None for v in point):
+            raise MessageError("Estimate: observable=true needs x, y and cov")
+        if not self.observable and any(v is not None for v in point):
+            raise MessageError("Estimate: observable=false needs x, y and cov to be null")
+        if not self.observable and self.reason is None:
+            raise MessageError("Estimate: observable=false needs a reason")
+        fused = (self.fused_x, self.fused_y, self.fused_cov)
+        if len({v is None for v in fused}) != 1:
+            raise MessageError("Estimate: fused_x, fused_y, fused_cov must be all set or all null")
+
+
+class Setpoint(Message, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """What the bridge sent to agent ``i``'s autopilot (on ``bridge/<i>/setpoint``)."""
+
+    agent: Annotated[AgentId, _d("1-based agent id; equals <i> in the key")]
+    sysid: Annotated[SysId, _d("MAVLink target_system of the autopilot")]
+    vx: Annotated[Speed, _d("velocity sent, m/s, north (local NED)")]
+    vy: Annotated[Speed, _d("velocity sent, m/s, east (local NED)")]
+    vz: Annotated[Speed, _d("velocity sent, m/s, down (local NED)")]
+    type_mask: Annotated[
+        int, msgspec.Meta(ge=0, le=0xFFFF), _d("SET_POSITION_TARGET_LOCAL_NED type_mask")
+    ]
+    frame: Annotated[int, msgspec.Meta(ge=0, le=255), _d("MAV_FRAME (1 = LOCAL_NED)")]
+    stale: Annotated[bool, _d("true when the command went stale and zero velocity was sent")]
+    reason: Annotated[Text | None, _d("why stale; null otherwise")] = None
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.stale and (self.vx, self.vy, self.vz) != (0.0, 0.0, 0.0):
+            raise MessageError("Setpoint: stale=true needs vx = vy = vz = 0")
+
+
+class Vehicle(Message, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """Autopilot-reported state of agent ``i``, in the formation frame (``agent/<i>/vehicle``)."""
+
+    agent: Annotated[AgentId, _d("1-based agent id; equals <i> in the key")]
+    sysid: Annotated[SysId, _d("MAVLink system id of the autopilot")]
+    x: Annotated[Metres, _d("position, m, north of the scenario origin (local NED)")]
+    y: Annotated[Metres, _d("position, m, east of the scenario origin (local NED)")]
+    z: Annotated[Metres, _d("position, m, down (local NED; negative is above the origin)")]
+    vx: Annotated[Speed, _d("velocity, m/s, north")]
+    vy: Annotated[Speed, _d("velocity, m/s, east")]
+    vz: Annotated[Speed, _d("velocity, m/s, down")]
+    lat_deg: Annotated[Latitude | None, _d("WGS84 latitude, deg; null without GPS")] = None
+    lon_deg: Annotated[Longitude | None, _d("WGS84 longitude, deg; null without GPS")] = None
+    alt_m: Annotated[Metres | None, _d("altitude above MSL, m; null without GPS")] = None
+    heartbeat_ok: Annotated[bool, _d("true while the autopilot's HEARTBEAT is fresh")] = True
+
+
+class Status(Message, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """Health of a process (on ``agent/<i>/status``, ``coordinator/status``, ...)."""
+
+    state: Annotated[Text, _d('e.g. "starting", "running", "hold", "stopping", "error"')]
+    reason: Annotated[Text | None, _d("why the process is in that state; null if none")] = None
+    rejected: Annotated[
+        dict[str, Count], msgspec.Meta(max_length=64), _d("reject counters by reason")
+    ] = msgspec.field(default_factory=dict)
+    extra: Annotated[
+        dict[str, float | int | str],
+        msgspec.Meta(max_length=64),
+        _d("small free-form figures (units in the name, e.g. lag_ms)"),
+    ] = msgspec.field(default_factory=dict)
+
+
+#: Every wire type, in a stable order.
+MESSAGE_TYPES: tuple[type[Message], ...] = (
+    State,
+    Command,
+    Gains,
+    Bearing,
+    Estimate,
+    Setpoint,
+    Vehicle,
+    Status,
+)
+_BY_NAME = {SCHEMA_PREFIX + t.__name__: t for t in MESSAGE_TYPES}
+
+
+def schema_name(msg_type: type[Message]) -> str:
+    """Stable schema name of a wire type, ``shapeform.<Type>`` (MCAP schema name)."""
+    if msg_type not in MESSAGE_TYPES:
+        raise MessageError(f"{msg_type!r} is not a shapeform wire type")
+    return SCHEMA_PREFIX + msg_type.__name__
+
+
+def message_type(name: str) -> type[Message]:
+    """The wire type of a schema name such as ``"shapeform.State"``."""
+    try:
+        return _BY_NAME[name]
+    except KeyError:
+        raise MessageError(
+            f"unknown schema name {name!r}; expected one of {sorted(_BY_NAME)}"
+        ) from None
+
+
+def json_schema(msg_type: type[Message]) -> dict[str, Any]:
+    """Self-contained JSON Schema (draft 2020-12) of a wire type, titled by its schema name."""
+    name = schema_name(msg_type)
+    exported = msgspec.json.schema(msg_type)
+    defs = exported.get("$defs", {})
+    body = dict(defs.pop(msg_type.__name__, exported))
+    body["title"] = name
+    out: dict[str, Any] = {"$schema": "https://json-schema.org/draft/2020-12/schema", **body}
+    if defs:
+        out["$defs"] = defs
+    return out

@@ -1,0 +1,1 @@
+"""Test suite of shapeform (tests/ mirrors the packages)."""

@@ -1,0 +1,32 @@
+"""Shared fixtures: bounded child processes, killed by PID at teardown (tests/helpers.py)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+
+import pytest
+
+from tests.helpers import Child, spawn as _spawn, start_router
+
+
+@pytest.fixture
+def spawn() -> Iterator[Callable[..., Child]]:
+    """``spawn(cmd, *, timeout, env=None, cwd=None) -> Child``; every child is killed at teardown."""
+    children: list[Child] = []
+
+    def start(cmd: list[str], *, timeout: float, **kwargs: object) -> Child:
+        child = _spawn(cmd, timeout=timeout, **kwargs)  # type: ignore[arg-type]
+        children.append(child)
+        return child
+
+    try:
+        yield start
+    finally:
+        for child in reversed(children):
+            child.close()
+
+
+@pytest.fixture
+def zenoh_router(spawn: Callable[..., Child]) -> tuple[Child, str]:
+    """A ``shapeform router`` on a free loopback port: (child, "tcp/127.0.0.1:PORT")."""
+    return start_router(spawn)

@@ -1,0 +1,1 @@
+"""Tests of protocols/: the wire contract and the Zenoh bus layer."""
