@@ -87,7 +87,9 @@ def rigidity_rank(n: int, edges: np.ndarray, *, seed: int = 0) -> int:
     """Rank of the rigidity matrix at a random (generic) configuration."""
     rng = np.random.default_rng(seed)
     z = rng.standard_normal((n, 2))
-    from formation.rigidity import rigidity_matrix  # local import: rigidity imports nothing from here
+    from formation.rigidity import (
+        rigidity_matrix,  # local import: rigidity imports nothing from here
+    )
 
     return int(np.linalg.matrix_rank(rigidity_matrix(z, edges)))
 
