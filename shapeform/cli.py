@@ -16,6 +16,7 @@ __all__ = ["main", "build_parser", "COMMAND_MODULES"]
 #: Command modules under ``shapeform.commands``, in the order `--help` lists them.
 COMMAND_MODULES: tuple[str, ...] = (
     "simulate",
+    "demo",
     "localize",
 )
 
