@@ -174,7 +174,8 @@ class FlightSequence:
         if self.phase is Phase.WAITING_HEARTBEAT:
             if self._heartbeat is not None:
                 self._advance(now)
-            elif now - self._started > self.heartbeat_timeout:
+                return self.step(now)
+            if now - self._started > self.heartbeat_timeout:
                 self._fail(f"no heartbeat from the vehicle within {self.heartbeat_timeout:g} s")
             return []
         return self._step_stage(now)

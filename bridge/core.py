@@ -1,0 +1,335 @@
+"""``BridgeCore``: setpoint streaming, heartbeats and telemetry, on an injected clock.
+
+No sockets and no bus here: the core turns commands and received bytes into packets to
+send, vehicle reports and events; ``bridge.runner`` moves the bytes and the bus glue
+publishes the reports (DESIGN.md §2 "bridge", §3 "MAVLink"). Every method takes ``now``
+in seconds on one monotonic clock; methods are safe to call from several threads.
+"""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass
+
+from bridge.config import BridgeConfig
+from bridge.corestate import (
+    INITIAL_HOLD,
+    BridgeCounters,
+    BridgeEvent,
+    VehicleReport,
+    VehicleState,
+)
+from bridge.failsafe import CommandGate, HoldReason, ResolvedCommand
+from bridge.modes import FlightSequence, feed_message
+from bridge.packets import MAVLinkMessage, PacketEncoder, PacketParser
+
+__all__ = [
+    "BridgeCore",
+    "SentSetpoint",
+    "OutgoingPacket",
+    "StepOutput",
+    "ReceiveOutput",
+    "BridgeCounters",
+    "BridgeEvent",
+    "VehicleReport",
+]
+
+_HEARTBEAT_PERIOD = 1.0  # s, the bridge's own heartbeat (MAVLink convention)
+_MAX_EVENTS = 10_000  # events kept when nobody drains them
+
+
+@dataclass(frozen=True)
+class SentSetpoint:
+    """One SET_POSITION_TARGET_LOCAL_NED as sent (velocities m/s, NED: x north, y east)."""
+
+    t: float  # s, core clock
+    agent: int
+    sysid: int
+    endpoint: str
+    vx: float
+    vy: float
+    vz: float
+    hold: str | None  # HoldReason / "arm-and-fly" when zero (or climb) replaces the command
+    detail: str  # why, in words ("" when the command is sent as is)
+    saturated: bool  # the command was scaled down to max_speed
+    age: float | None  # s since the command was received; None without one
+    time_boot_ms: int  # the packet's time_boot_ms (ms since the core started)
+
+
+@dataclass(frozen=True)
+class OutgoingPacket:
+    """Raw MAVLink bytes for one link; ``kind`` is "setpoint", "heartbeat" or "command"."""
+
+    endpoint: str
+    data: bytes
+    kind: str
+    agent: int | None
+
+
+@dataclass(frozen=True)
+class StepOutput:
+    packets: tuple[OutgoingPacket, ...]  # write these, in order
+    setpoints: tuple[SentSetpoint, ...]  # what the packets command (for bridge/<i>/setpoint)
+
+
+@dataclass(frozen=True)
+class ReceiveOutput:
+    reports: tuple[VehicleReport, ...]  # for agent/<i>/vehicle
+    packets: tuple[bytes, ...]  # every well-formed packet parsed, raw (for the tlog)
+
+
+class BridgeCore:
+    """Streams each agent's latest command to its autopilot and reads its telemetry."""
+
+    def __init__(self, config: BridgeConfig, *, arm_and_fly: bool = False) -> None:
+        self.config = config
+        self.arm_and_fly = arm_and_fly
+        self._lock = threading.RLock()
+        self._encoder = PacketEncoder(source_system=config.own_sysid,
+                                      source_component=config.own_compid)
+        self._gate = CommandGate(config.agents, stale_after=config.stale_after,
+                                 max_speed=config.max_speed)
+        self._vehicles = {a: VehicleState(agent=a, sysid=config.sysid_of(a),
+                                          endpoint=config.endpoint_of(a))
+                          for a in config.agents}
+        self._by_sysid = {v.sysid: v for v in self._vehicles.values()}
+        self._parsers = {url: PacketParser() for url in config.unique_endpoints}
+        self._counters = BridgeCounters()
+        self._events: list[BridgeEvent] = []
+        self._pending: list[OutgoingPacket] = []
+        self._t0: float | None = None
+        self._next_setpoint = 0.0
+        self._next_heartbeat = 0.0
+        if arm_and_fly and config.autopilot != "auto":
+            for v in self._vehicles.values():
+                v.sequence = v.make_sequence(config.autopilot, config)
+
+    # ---- commands ------------------------------------------------------------------
+    def set_command(self, agent: int, vx: float, vy: float, t: float) -> bool:
+        """Hold agent's velocity command (m/s, x north, y east) received at ``t``.
+
+        Returns False (counted, and reported as a "rejected-command" event) for an
+        unknown agent, a non-finite value or an out-of-order command.
+        """
+        with self._lock:
+            why = self._gate.set(agent, vx, vy, t)
+            if why is None:
+                self._counters.commands_accepted += 1
+                return True
+            self._counters.commands_rejected += 1
+            if self._counters.commands_rejected <= 100:
+                self._event(t, "rejected-command", agent, why)
+            return False
+
+    # ---- the clock -----------------------------------------------------------------
+    def next_due(self, now: float) -> float:
+        """When ``step`` next has something to send (core clock, s)."""
+        with self._lock:
+            if self._t0 is None:
+                return now
+            return min(self._next_setpoint, self._next_heartbeat)
+
+    def step(self, now: float) -> StepOutput:
+        """Send what is due at ``now``: setpoints at setpoint_hz, heartbeats at 1 Hz."""
+        with self._lock:
+            if self._t0 is None:
+                self._t0 = self._next_setpoint = self._next_heartbeat = now
+            packets: list[OutgoingPacket] = self._pending
+            self._pending = []
+            if now >= self._next_heartbeat:
+                self._next_heartbeat = _advance(self._next_heartbeat, _HEARTBEAT_PERIOD, now)
+                packets += self._heartbeats()
+            self._check_heartbeats(now)
+            packets += self._step_sequences(now)
+            setpoints: list[SentSetpoint] = []
+            if now >= self._next_setpoint:
+                self._next_setpoint = _advance(self._next_setpoint, 1.0 / self.config.setpoint_hz,
+                                               now)
+                for vehicle in self._vehicles.values():
+                    sent = self._setpoint(vehicle, now)
+                    if sent is not None:
+                        setpoints.append(sent[0])
+                        packets.append(sent[1])
+            return StepOutput(tuple(packets), tuple(setpoints))
+
+    def _heartbeats(self) -> list[OutgoingPacket]:
+        self._counters.heartbeats_sent += len(self.config.unique_endpoints)
+        return [OutgoingPacket(url, self._encoder.heartbeat(), "heartbeat", None)
+                for url in self.config.unique_endpoints]
+
+    def _setpoint(self, vehicle: VehicleState, now: float
+                  ) -> tuple[SentSetpoint, OutgoingPacket] | None:
+        resolved = self._gate.resolve(vehicle.agent, now)
+        self._note_hold(vehicle, resolved, now)
+        vz, hold, detail = 0.0, resolved.hold, resolved.detail
+        vx, vy = resolved.vx, resolved.vy
+        seq = vehicle.sequence
+        if self.arm_and_fly:
+            if seq is None or not seq.allows_setpoints:
+                return None  # ArduPilot before take-off, or autopilot type not known yet
+            if seq.holds_horizontal:
+                vx, vy, vz = 0.0, 0.0, seq.vz
+                hold, detail = "arm-and-fly", f"agent {vehicle.agent}: arm-and-fly {seq.phase.value}"
+            seq.note_setpoint_sent(now)
+        ms = int(round((now - (self._t0 or now)) * 1000.0))
+        data = self._encoder.velocity_setpoint(target_system=vehicle.sysid, vx=vx, vy=vy, vz=vz,
+                                               time_boot_ms=ms,
+                                               target_component=self.config.target_component)
+        self._counters.setpoints_sent += 1
+        self._counters.hold_setpoints += hold is not None
+        self._counters.saturated_setpoints += resolved.saturated and hold is None
+        sent = SentSetpoint(now, vehicle.agent, vehicle.sysid, vehicle.endpoint, vx, vy, vz, hold,
+                            detail, resolved.saturated and hold is None, resolved.age, ms)
+        return sent, OutgoingPacket(vehicle.endpoint, data, "setpoint", vehicle.agent)
+
+    def _note_hold(self, vehicle: VehicleState, resolved: ResolvedCommand, now: float) -> None:
+        if resolved.hold == vehicle.hold:
+            return
+        if resolved.hold is None:
+            if vehicle.hold != INITIAL_HOLD:
+                self._event(now, "command-fresh", vehicle.agent, f"agent {vehicle.agent}: "
+                            f"commands resumed after {vehicle.hold}")
+        elif resolved.hold == HoldReason.STALE:
+            self._event(now, "stale-command", vehicle.agent,
+                        f"{resolved.detail}: sending zero velocity (hover)")
+        else:
+            self._event(now, "no-command", vehicle.agent,
+                        f"{resolved.detail}: sending zero velocity (hover)")
+        vehicle.hold = resolved.hold
+
+    def _check_heartbeats(self, now: float) -> None:
+        timeout = self.config.heartbeat_timeout
+        for v in self._vehicles.values():
+            last = v.last_heartbeat if v.last_heartbeat is not None else self._t0
+            if v.heartbeat_ok is not False and last is not None and now - last > timeout:
+                v.heartbeat_ok = False
+                self._counters.heartbeats_lost += 1
+                what = ("no heartbeat yet" if v.last_heartbeat is None
+                        else f"no heartbeat for {now - last:.1f} s")
+                self._event(now, "heartbeat-lost", v.agent,
+                            f"agent {v.agent} (sysid {v.sysid}): {what} (timeout {timeout:g} s)")
+
+    def _step_sequences(self, now: float) -> list[OutgoingPacket]:
+        out: list[OutgoingPacket] = []
+        for v in self._vehicles.values():
+            seq = v.sequence
+            if seq is None:
+                continue
+            for cmd in seq.step(now):
+                data = self._encoder.command_long(target_system=v.sysid, command=cmd.command,
+                                                  params=cmd.params,
+                                                  target_component=self.config.target_component)
+                self._counters.commands_sent += 1
+                out.append(OutgoingPacket(v.endpoint, data, "command", v.agent))
+            for e in seq.drain_events():
+                self._event(now, f"arm-and-fly-{e.kind}", v.agent, e.message)
+        return out
+
+    # ---- telemetry -----------------------------------------------------------------
+    def receive(self, data: bytes, now: float, *, endpoint: str) -> ReceiveOutput:
+        """Parse bytes read from ``endpoint``'s link; garbage and bad CRCs are counted."""
+        with self._lock:
+            parser = self._parsers.get(endpoint)
+            if parser is None:
+                parser = self._parsers[endpoint] = PacketParser()
+            msgs = parser.feed(data)
+            reports: list[VehicleReport] = []
+            for msg in msgs:
+                reports += self.handle_telemetry(msg, now)
+            return ReceiveOutput(tuple(reports), tuple(bytes(m.get_msgbuf()) for m in msgs))
+
+    def handle_telemetry(self, msg: MAVLinkMessage, now: float) -> list[VehicleReport]:
+        """Use one decoded message; returns the vehicle reports it produced (0 or 1)."""
+        with self._lock:
+            self._counters.messages_received += 1
+            vehicle = self._by_sysid.get(msg.get_srcSystem())
+            if vehicle is None:
+                self._unknown_sysid(msg, now)
+                return []
+            if msg.get_srcComponent() != self.config.target_component:
+                self._counters.other_component += 1
+                return []
+            report = self._use(vehicle, msg, now)
+            if vehicle.sequence is not None:
+                feed_message(vehicle.sequence, msg, now)
+            return [report] if report is not None else []
+
+    def _use(self, v: VehicleState, msg: MAVLinkMessage, now: float) -> VehicleReport | None:
+        kind = msg.get_type()
+        if kind == "HEARTBEAT":
+            self._on_heartbeat(v, msg, now)
+        elif kind == "GLOBAL_POSITION_INT":
+            report = v.report_from(msg, now, origin=self.config.origin,
+                                   heartbeat_ok=bool(v.heartbeat_ok))
+            self._counters.no_position += report is None
+            return report
+        elif kind == "LOCAL_POSITION_NED":
+            v.local_ned = (float(msg.x), float(msg.y), float(msg.z))
+        elif kind == "COMMAND_ACK":
+            text = v.describe_ack(msg, own_sysid=self.config.own_sysid)
+            if text is not None:
+                self._event(now, "ack", v.agent, text)
+        elif kind == "STATUSTEXT":
+            self._event(now, "statustext", v.agent, v.describe_statustext(msg))
+        return None
+
+    def _on_heartbeat(self, v: VehicleState, msg: MAVLinkMessage, now: float) -> None:
+        regained = v.heartbeat_ok is not True
+        v.on_heartbeat(msg, now)
+        if not regained:
+            return
+        if v.heartbeat_count > 1 or v.lost_before:
+            self._event(now, "heartbeat-ok", v.agent,
+                        f"agent {v.agent} (sysid {v.sysid}): heartbeat back")
+        for hz_msg in v.stream_requests():
+            data = self._encoder.message_interval(target_system=v.sysid, message_id=hz_msg,
+                                                  hz=self.config.telemetry_hz)
+            self._pending.append(OutgoingPacket(v.endpoint, data, "command", v.agent))
+            self._counters.commands_sent += 1
+        if self.arm_and_fly and v.sequence is None:
+            v.sequence = v.make_sequence(self.config.autopilot, self.config)
+            if v.sequence is None:
+                self._event(now, "arm-and-fly-error", v.agent, f"agent {v.agent}: autopilot "
+                            f"type {v.autopilot} is neither ArduPilot nor PX4: not flying it")
+
+    def _unknown_sysid(self, msg: MAVLinkMessage, now: float) -> None:
+        sysid = msg.get_srcSystem()
+        self._counters.unknown_sysid += 1
+        if sysid not in self._counters.unknown_sysids:
+            self._counters.unknown_sysids.add(sysid)
+            self._event(now, "unknown-sysid", None,
+                        f"ignoring messages from sysid {sysid} (not in the fleet's sysids "
+                        f"{list(self.config.sysids)})")
+
+    # ---- state ---------------------------------------------------------------------
+    def drain_events(self) -> list[BridgeEvent]:
+        with self._lock:
+            events, self._events = self._events, []
+            return events
+
+    def counters(self) -> dict[str, int]:
+        """Counts of packets sent and received, drops and failures (a snapshot)."""
+        with self._lock:
+            return self._counters.snapshot(self._parsers.values())
+
+    def reports(self) -> dict[int, VehicleReport]:
+        """The latest report of each agent whose position has been received."""
+        with self._lock:
+            return {a: v.last_report for a, v in self._vehicles.items() if v.last_report}
+
+    def sequence(self, agent: int) -> FlightSequence | None:
+        with self._lock:
+            return self._vehicles[agent].sequence
+
+    def _event(self, t: float, kind: str, agent: int | None, message: str) -> None:
+        sysid = self._vehicles[agent].sysid if agent in self._vehicles else None
+        self._events.append(BridgeEvent(t, kind, agent, sysid, message))
+        if len(self._events) > _MAX_EVENTS:
+            del self._events[: len(self._events) - _MAX_EVENTS]
+            self._counters.events_dropped += 1
+
+
+def _advance(due: float, period: float, now: float) -> float:
+    """Next due time on a fixed grid; after a stall, restart from ``now`` (no burst)."""
+    due += period
+    return due if due > now else now + period
