@@ -1,1 +1,34 @@
-"""recorder."""
+"""The recorder: every bus sample into one MCAP file, and reading such files back
+(DESIGN.md §2 and §3, "MCAP").
+
+Modules, one job each: `writer` (RunWriter over mcap's Writer), `core` (Recorder: queue
+and writer thread), `gaps` (per-sender sequence gaps), `positions` and `foxglove` (the
+Foxglove views), `reader` and `salvage` (reading whole and cut files), `shutdown`
+(SIGINT/SIGTERM to a stop flag), `names` (names stored in the file).
+"""
+
+from recorder.core import Recorder, RecorderStats
+from recorder.errors import ChannelError, NotAnMcapFileError, RecorderError, WriterStateError
+from recorder.gaps import GapCounter, GapReport
+from recorder.positions import PositionFeed
+from recorder.reader import RunFile, RunMessage, read_run
+from recorder.shutdown import StopFlag, stop_on_signals
+from recorder.writer import RunWriter
+
+__all__ = [
+    "Recorder",
+    "RecorderStats",
+    "RunWriter",
+    "GapCounter",
+    "GapReport",
+    "PositionFeed",
+    "RunFile",
+    "RunMessage",
+    "read_run",
+    "StopFlag",
+    "stop_on_signals",
+    "RecorderError",
+    "ChannelError",
+    "NotAnMcapFileError",
+    "WriterStateError",
+]
