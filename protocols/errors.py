@@ -8,6 +8,7 @@ __all__ = [
     "MessageError",
     "BusConfigError",
     "CredentialsError",
+    "BusOpenError",
 ]
 
 
@@ -29,3 +30,7 @@ class BusConfigError(ProtocolError, ValueError):
 
 class CredentialsError(ProtocolError, ValueError):
     """A credentials dictionary or password file is missing or malformed."""
+
+
+class BusOpenError(ProtocolError, ConnectionError):
+    """No Zenoh session could be opened (router unreachable, or credentials refused)."""

@@ -18,6 +18,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "simulate",
     "demo",
     "localize",
+    "router",
 )
 
 

@@ -1,0 +1,154 @@
+"""``shapeform router``: a Zenoh router in Python router mode, until SIGTERM/SIGINT.
+
+DESIGN.md §2. Prints ``router listening on <endpoints>`` once up (launchers and tests
+wait for that line). With ``--credentials`` clients must log in (usrpwd dictionary);
+with ``--acl-scenario`` the access-control list is generated from the scenario
+(``protocols.security.acl_config``). ``--config FILE.json5`` is the same file
+docker-compose hands to the official zenohd; flags given here override it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import sys
+import threading
+from types import FrameType
+from typing import Any
+
+import zenoh
+
+from protocols.bus import ENV_VARS, BusConfig
+from protocols.errors import ProtocolError
+from protocols.keys import validate_fleet
+from protocols.security import acl_config
+from scenario import ScenarioError, load_scenario
+from shapeform.commands.scenario_args import fail
+
+__all__ = ["register", "run", "main", "router_config_from_args"]
+
+#: Variables the router reads; SHAPEFORM_ZENOH_CONNECT/USER/MODE are meant for clients.
+_ROUTER_ENV = ("listen", "config_file", "credentials_file", "multicast")
+
+
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    parser = subparsers.add_parser(
+        "router",
+        help="run a Zenoh router (Python router mode) until SIGTERM/SIGINT",
+        description=__doc__.split("\n\n")[0],
+    )
+    parser.add_argument(
+        "--listen",
+        action="append",
+        metavar="ENDPOINT",
+        help=f"endpoint to listen on, repeatable (default ${ENV_VARS['listen']}, "
+        "else tcp/127.0.0.1:7447)",
+    )
+    parser.add_argument(
+        "--config", metavar="FILE.json5", help="JSON5 zenoh config file used as the base"
+    )
+    parser.add_argument(
+        "--credentials",
+        metavar="FILE",
+        help="usrpwd dictionary (user:password lines): clients must log in",
+    )
+    parser.add_argument(
+        "--acl-scenario",
+        dest="acl_scenario",
+        metavar="SCENARIO",
+        help="generate the access-control list from this scenario (needs --credentials)",
+    )
+    parser.add_argument(
+        "--fleet", help="fleet name of the ACL key space (default: the scenario name)"
+    )
+    parser.set_defaults(func=run)
+
+
+def router_config_from_args(args: argparse.Namespace, environ: Any = None) -> BusConfig:
+    """The router's BusConfig; raises ProtocolError / ScenarioError (ValueErrors)."""
+    env = os.environ if environ is None else environ
+    router_env = {
+        ENV_VARS[name]: env[ENV_VARS[name]] for name in _ROUTER_ENV if ENV_VARS[name] in env
+    }
+    acl = None
+    if args.acl_scenario:
+        scenario = load_scenario(args.acl_scenario)
+        fleet = validate_fleet(args.fleet or scenario.name)
+        acl = acl_config(fleet, scenario.n)
+    elif args.fleet:
+        raise ProtocolError("--fleet only names the ACL key space: give --acl-scenario too")
+    credentials = args.credentials or router_env.get(ENV_VARS["credentials_file"])
+    if acl is not None and not credentials:
+        raise ProtocolError("--acl-scenario needs --credentials (the ACL names logged-in users)")
+    if credentials and not os.path.isfile(credentials):
+        raise ProtocolError(f"--credentials: no such file {credentials!r}")
+    if args.config and not os.path.isfile(args.config):
+        raise ProtocolError(f"--config: no such file {args.config!r}")
+    return BusConfig.from_env(
+        router_env,
+        mode="router",
+        listen=",".join(args.listen) if args.listen else None,
+        config_file=args.config,
+        credentials_file=credentials,
+        acl=acl,
+    )
+
+
+def _listen_endpoints(cfg: BusConfig, zcfg: zenoh.Config) -> list[str]:
+    if cfg.effective_listen():
+        return list(cfg.effective_listen())
+    try:
+        value = json.loads(zcfg.get_json("listen/endpoints"))
+    except (zenoh.ZError, ValueError, TypeError):
+        return []
+    if isinstance(value, dict):
+        value = value.get("router", [])
+    return [str(v) for v in value] if isinstance(value, list) else []
+
+
+def main(cfg: BusConfig, *, stop: threading.Event | None = None) -> int:
+    """Run the router until ``stop`` is set (or SIGTERM/SIGINT in the main thread)."""
+    stop = stop or threading.Event()
+    zcfg = cfg.to_zenoh_config()
+    endpoints = _listen_endpoints(cfg, zcfg)
+    previous: dict[int, Any] = {}
+    if threading.current_thread() is threading.main_thread():
+
+        def on_signal(_signum: int, _frame: FrameType | None) -> None:
+            stop.set()
+
+        for signum in (signal.SIGTERM, signal.SIGINT):
+            previous[signum] = signal.signal(signum, on_signal)
+    try:
+        try:
+            session = zenoh.open(zcfg)
+        except zenoh.ZError as exc:
+            print(f"shapeform router: cannot start on {endpoints}: {exc}", file=sys.stderr)
+            return 1
+        try:
+            secured = " (auth" + (" + ACL)" if cfg.acl is not None else ")")
+            print(
+                f"router listening on {','.join(endpoints)}"
+                + (secured if cfg.credentials_file else ""),
+                flush=True,
+            )
+            while not stop.wait(0.5):
+                pass
+        finally:
+            session.close()
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+    return 0
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        cfg = router_config_from_args(args)
+        cfg.to_zenoh_config()
+    except (ProtocolError, ScenarioError) as exc:
+        return fail(str(exc))
+    zenoh.try_init_log_from_env()
+    return main(cfg)

@@ -1,0 +1,227 @@
+"""A real router with user/password auth and the scenario's ACL (zenoh 1.10.2).
+
+Negative deliveries are proven with a barrier where the order is guaranteed (the same
+session puts the forbidden sample first, then an allowed one: if the first were not
+dropped it would arrive first) and with a short bounded wait otherwise.
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+from collections.abc import Iterator
+from contextlib import ExitStack
+
+import pytest
+import zenoh
+
+from protocols import keys
+from protocols.bus import BusConfig, declare_liveliness, open_session, watch_liveliness
+from protocols.errors import BusOpenError
+from protocols.security import generate_credentials, write_credentials
+from tests.helpers import Child, start_router
+
+pytestmark = pytest.mark.slow
+
+FLEET = "acl-test"
+SCENARIO_TOML = """\
+name = "acl-test"
+[formation]
+agents = 3
+edges = [[1,2],[2,3],[3,1]]
+shape_sq = [1,1,1]
+initial = [[0,0],[1,0],[0,1]]
+"""
+QUIET_S = 0.5  # how long a forbidden sample is given to (not) arrive
+
+
+class Secured:
+    def __init__(self, endpoint: str, creds: dict[str, str]) -> None:
+        self.endpoint = endpoint
+        self.creds = creds
+        self.stack = ExitStack()
+
+    def session(self, user: str | None, password: str | None = None) -> zenoh.Session:
+        if user is not None and password is None:
+            password = self.creds[user]
+        cfg = BusConfig(connect=[self.endpoint], user=user, password=password)
+        return self.stack.enter_context(open_session(cfg))
+
+
+@pytest.fixture(scope="module")
+def secured_router(
+    tmp_path_factory: pytest.TempPathFactory,
+) -> Iterator[tuple[str, dict[str, str]]]:
+    tmp = tmp_path_factory.mktemp("secured")
+    scenario = tmp / "acl.toml"
+    scenario.write_text(SCENARIO_TOML)
+    creds = generate_credentials(3)
+    write_credentials(tmp / "usrpwd.txt", creds)
+    from tests.helpers import spawn
+
+    children: list[Child] = []
+
+    def spawner(cmd: list[str], *, timeout: float, **kw: object) -> Child:
+        child = spawn(cmd, timeout=timeout, **kw)  # type: ignore[arg-type]
+        children.append(child)
+        return child
+
+    try:
+        router, endpoint = start_router(
+            spawner,
+            extra_args=["--credentials", str(tmp / "usrpwd.txt"), "--acl-scenario", str(scenario)],
+        )
+        assert "(auth + ACL)" in router.stdout_lines[0]
+        yield endpoint, creds
+    finally:
+        for child in children:
+            child.close()
+
+
+@pytest.fixture
+def bus(secured_router: tuple[str, dict[str, str]]) -> Iterator[Secured]:
+    secured = Secured(*secured_router)
+    with secured.stack:
+        yield secured
+
+
+class Sink:
+    """Samples received on the fleet's whole key space, by key."""
+
+    def __init__(self, session: zenoh.Session) -> None:
+        self.items: queue.Queue[tuple[str, bytes]] = queue.Queue()
+        self.sub = session.declare_subscriber(
+            keys.fleet_wildcard(FLEET),
+            lambda s: self.items.put((str(s.key_expr), s.payload.to_bytes())),
+        )
+
+    def until(self, key: str, payload: bytes, *, timeout: float = 10.0) -> list[tuple[str, bytes]]:
+        """Everything received up to and including (key, payload)."""
+        seen = []
+        while True:
+            item = self.items.get(timeout=timeout)
+            seen.append(item)
+            if item == (key, payload):
+                return seen
+
+    def quiet(self, seconds: float = QUIET_S) -> list[tuple[str, bytes]]:
+        done = threading.Event()
+        done.wait(seconds)
+        out = []
+        while not self.items.empty():
+            out.append(self.items.get_nowait())
+        return out
+
+
+def put_until_seen(session: zenoh.Session, sink: Sink, key: str) -> None:
+    """Warm up the route: put on an allowed key until the sink sees it."""
+    for i in range(200):
+        session.put(key, f"warm-{i}".encode())
+        try:
+            item = sink.items.get(timeout=0.05)
+        except queue.Empty:
+            continue
+        if item[0] == key:
+            sink.quiet(0.1)
+            return
+    raise TimeoutError(f"nothing arrived on {key}")
+
+
+@pytest.mark.parametrize(
+    ("user", "password"), [(None, None), ("agent-1", "wrong"), ("mallory", "x")]
+)
+def test_login_refused(bus: Secured, user: str | None, password: str | None) -> None:
+    with pytest.raises(BusOpenError, match="cannot open a session"):
+        bus.session(user, password)
+
+
+def test_agent_puts_only_on_its_own_keys(bus: Secured) -> None:
+    sink = Sink(bus.session("recorder"))
+    agent1 = bus.session("agent-1")
+    own = keys.state_key(FLEET, 1)
+    put_until_seen(agent1, sink, own)
+    forbidden = [
+        keys.state_key(FLEET, 2),
+        keys.gains_key(FLEET),
+        keys.vehicle_key(FLEET, 1),
+        keys.setpoint_key(FLEET, 1),
+        keys.estimate_key(FLEET),
+    ]
+    for key in forbidden:
+        agent1.put(key, b"forged")
+    agent1.put(own, b"barrier")
+    seen = sink.until(own, b"barrier")
+    assert seen == [(own, b"barrier")], f"forbidden samples were delivered: {seen}"
+    assert sink.quiet() == []
+
+
+@pytest.mark.parametrize(
+    ("user", "allowed"),
+    [
+        ("coordinator", [keys.gains_key(FLEET), keys.coordinator_status_key(FLEET)]),
+        (
+            "bridge",
+            [
+                keys.setpoint_key(FLEET, 2),
+                keys.vehicle_key(FLEET, 2),
+                keys.bridge_status_key(FLEET),
+            ],
+        ),
+        ("localizer", [keys.estimate_key(FLEET)]),
+    ],
+)
+def test_services_put_on_their_keys(bus: Secured, user: str, allowed: list[str]) -> None:
+    sink = Sink(bus.session("recorder"))
+    session = bus.session(user)
+    put_until_seen(session, sink, allowed[0])
+    session.put(keys.state_key(FLEET, 1), b"forged")
+    for key in allowed:
+        session.put(key, b"ok")
+    seen = [k for k, _ in sink.until(allowed[-1], b"ok")]
+    assert seen == allowed
+
+
+def test_recorder_cannot_publish(bus: Secured) -> None:
+    sink = Sink(bus.session("agent-2"))
+    recorder = bus.session("recorder")
+    agent1 = bus.session("agent-1")
+    put_until_seen(agent1, sink, keys.state_key(FLEET, 1))
+    for key in (
+        keys.state_key(FLEET, 1),
+        keys.gains_key(FLEET),
+        keys.fleet_wildcard(FLEET)[:-3] + "/recorder/x",
+    ):
+        recorder.put(key, b"from-recorder")
+    assert sink.quiet() == []
+
+
+def test_liveliness_tokens_only_for_oneself(bus: Secured) -> None:
+    events: queue.Queue[tuple[str, bool]] = queue.Queue()
+    watcher = bus.session("recorder")
+    watch_liveliness(watcher, FLEET, lambda sender, alive: events.put((sender, alive)))
+    agent1 = bus.session("agent-1")
+    # tokens must stay referenced: zenoh withdraws a garbage-collected token
+    forged = declare_liveliness(agent1, FLEET, "coordinator")  # not agent-1's: dropped
+    own = declare_liveliness(agent1, FLEET, "agent-1")
+    assert events.get(timeout=10) == ("agent-1", True)
+    done = threading.Event()
+    done.wait(QUIET_S)
+    extra = [events.get_nowait() for _ in range(events.qsize())]
+    assert extra == []
+    # a liveliness query is allowed and sees only the legitimate token
+    replies = list(watcher.liveliness().get(keys.alive_wildcard(FLEET), timeout=5))
+    assert [str(r.ok.key_expr) for r in replies if r.ok] == [keys.alive_key(FLEET, "agent-1")]
+    own.undeclare()
+    assert events.get(timeout=10) == ("agent-1", False)
+    forged.undeclare()
+
+
+def test_subscription_outside_the_fleet_is_refused(bus: Secured) -> None:
+    sink_wide = queue.Queue[str]()
+    agent2 = bus.session("agent-2")
+    agent2.declare_subscriber("other-fleet/**", lambda s: sink_wide.put(str(s.key_expr)))
+    agent1 = bus.session("agent-1")
+    agent1.put("other-fleet/x", b"x")
+    done = threading.Event()
+    done.wait(QUIET_S)
+    assert sink_wide.empty()
