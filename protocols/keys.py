@@ -14,6 +14,8 @@ DESIGN.md §2. Layout (``<fleet>`` defaults to the scenario name)::
     shapeform/<fleet>/bridge/<i>/setpoint  Setpoint  published by "bridge"
     shapeform/<fleet>/bridge/status        Status    published by "bridge"
     shapeform/<fleet>/alive/<sender>       liveliness token of a process (no payload)
+    shapeform/<fleet>/coordinator/snapshot queryable of the coordinator (replies: payload =
+                                           a message, attachment = its data key)
 """
 
 from __future__ import annotations
@@ -58,6 +60,7 @@ __all__ = [
     "bridge_status_key",
     "alive_key",
     "alive_wildcard",
+    "snapshot_key",
     "fleet_wildcard",
     "all_agents_wildcard",
     "parse_key",
@@ -205,6 +208,14 @@ def setpoint_key(fleet: str, agent: int) -> str:
 def alive_key(fleet: str, sender: str) -> str:
     """Liveliness token key of a process: ``shapeform/<fleet>/alive/<sender>``."""
     return f"{PREFIX}/{validate_fleet(fleet)}/alive/{validate_sender(sender)}"
+
+
+def snapshot_key(fleet: str) -> str:
+    """``shapeform/<fleet>/coordinator/snapshot``: the coordinator's queryable (not a data key).
+
+    Only the coordinator may declare it and reply (see ``protocols.security``).
+    """
+    return _service_key(fleet, "coordinator", "snapshot")
 
 
 def alive_wildcard(fleet: str) -> str:

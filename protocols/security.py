@@ -12,7 +12,9 @@ as its sender name (``agent-<i>``, ``coordinator``, ``localizer``, ``bridge``,
   which is the bridge's);
 * ``coordinator``: put under ``coordinator/**``; ``localizer``: under ``localizer/**``;
 * ``bridge``: put under ``bridge/**`` and on ``agent/*/vehicle``;
-* ``recorder``: no put at all.
+* ``recorder``: no put at all;
+* everyone may query ``coordinator/snapshot``; only the coordinator may declare that
+  queryable and reply to it.
 
 ACL message names accepted by eclipse-zenoh 1.10.2 (checked): put, delete,
 declare_subscriber, query, declare_queryable, reply, liveliness_token,
@@ -35,6 +37,7 @@ from protocols.keys import (
     SERVICE_SENDERS,
     agent_sender,
     sender_agent,
+    snapshot_key,
     validate_fleet,
 )
 
@@ -182,21 +185,26 @@ def acl_config(fleet: str, n_agents: int) -> dict[str, Any]:
             everything,
         ),
         _rule("receive", "egress", ["put", "delete", "liveliness_token", "reply"], everything),
+        _rule("snapshot-query", "ingress", ["query"], [snapshot_key(fleet)]),
+        _rule("snapshot-serve", "ingress", ["declare_queryable", "reply"], [snapshot_key(fleet)]),
+        _rule("snapshot-queried", "egress", ["query"], [snapshot_key(fleet)]),
     ]
     subjects: list[dict[str, Any]] = []
     policies: list[dict[str, Any]] = []
     for user in usernames(n_agents):
         own = [f"alive-{user}"]
+        if user == "coordinator":
+            own += ["snapshot-serve", "snapshot-queried"]
         rules.append(_rule(own[0], "ingress", ["liveliness_token"], [f"{base}/alive/{user}"]))
         publish = _publish_keys(user, base)
         if publish:
             own.append(f"publish-{user}")
-            rules.append(_rule(own[1], "ingress", ["put", "delete"], publish))
+            rules.append(_rule(own[-1], "ingress", ["put", "delete"], publish))
         subjects.append({"id": f"user-{user}", "usernames": [user]})
         policies.append(
             {
                 "id": f"policy-{user}",
-                "rules": ["subscribe", "receive", *own],
+                "rules": ["subscribe", "receive", "snapshot-query", *own],
                 "subjects": [f"user-{user}"],
             }
         )

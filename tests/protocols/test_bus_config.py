@@ -224,7 +224,9 @@ def test_acl_shape() -> None:
     assert "shapeform/paper-e1/agent/*/vehicle" in rules["publish-bridge"]["key_exprs"]
     assert "publish-recorder" not in rules
     policies = {p["subjects"][0]: p["rules"] for p in acl["policies"]}
-    assert policies["user-recorder"] == ["subscribe", "receive", "alive-recorder"]
+    assert policies["user-recorder"] == ["subscribe", "receive", "snapshot-query", "alive-recorder"]
+    assert {"snapshot-serve", "snapshot-queried"} <= set(policies["user-coordinator"])
+    assert rules["snapshot-serve"]["key_exprs"] == ["shapeform/paper-e1/coordinator/snapshot"]
     assert {s["id"]: s["usernames"] for s in acl["subjects"]}["user-agent-4"] == ["agent-4"]
     # zenoh 1.10.2 itself accepts the section
     cfg = zenoh.Config()

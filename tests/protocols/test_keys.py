@@ -50,6 +50,8 @@ def test_literal_layout() -> None:
     assert keys.estimate_key("f") == "shapeform/f/localizer/estimate"
     assert keys.alive_key("f", "agent-4") == "shapeform/f/alive/agent-4"
     assert keys.alive_wildcard("f") == "shapeform/f/alive/*"
+    assert keys.snapshot_key("f") == "shapeform/f/coordinator/snapshot"
+    assert keys.try_parse_key(keys.snapshot_key("f")) is None  # a queryable, not a data key
     assert keys.fleet_wildcard("f") == "shapeform/f/**"
     assert keys.all_agents_wildcard("f", "state") == "shapeform/f/agent/*/state"
 

@@ -225,3 +225,38 @@ def test_subscription_outside_the_fleet_is_refused(bus: Secured) -> None:
     done = threading.Event()
     done.wait(QUIET_S)
     assert sink_wide.empty()
+
+
+def test_only_the_coordinator_serves_the_snapshot(bus: Secured) -> None:
+    key = keys.snapshot_key(FLEET)
+    coordinator = bus.session("coordinator")
+    agent1 = bus.session("agent-1")
+
+    def answer(payload: bytes) -> object:
+        def reply(query: zenoh.Query) -> None:
+            query.reply(key, payload, attachment=keys.state_key(FLEET, 1).encode())
+
+        return reply
+
+    served = coordinator.declare_queryable(key, answer(b"coordinator-snapshot"))
+    forged = agent1.declare_queryable(key, answer(b"forged-snapshot"))
+    asker = bus.session("agent-2")
+
+    def ask() -> list[bytes]:
+        replies = asker.get(
+            key,
+            target=zenoh.QueryTarget.ALL,
+            consolidation=zenoh.QueryConsolidation(zenoh.ConsolidationMode.NONE),
+            timeout=2,
+        )
+        return sorted(r.ok.payload.to_bytes() for r in replies if r.ok is not None)
+
+    # the queryable's declaration propagates asynchronously: ask until it answers
+    answers: list[bytes] = []
+    for _ in range(50):
+        answers = ask()
+        if answers:
+            break
+    assert answers == [b"coordinator-snapshot"]
+    served.undeclare()
+    forged.undeclare()
