@@ -50,7 +50,8 @@ Classifier = Callable[[str], tuple[str, Mapping[str, Any]] | None]
 #: Sequences are counted per (sender, key, boot) (protocols numbers them per key).
 HeaderReader = Callable[[bytes], tuple[int, int, str, str | int] | None]
 
-#: Samples the queue holds before `on_sample` drops (about 30 MB of State messages).
+#: Samples the queue holds before `on_sample` drops (about 50 MB of State messages with
+#: Python's per-object overhead; 1.3 s at 100k msg/s).
 DEFAULT_MAX_QUEUE = 1 << 17
 
 _U64 = 1 << 64
@@ -108,6 +109,8 @@ class Recorder:
     ) -> None:
         if max_queue <= 0:
             raise ValueError(f"max_queue must be > 0 samples, found {max_queue}")
+        if not writer.is_open:
+            raise WriterStateError("Recorder needs a started, open RunWriter")
         self._writer = writer
         self._classify = classify
         self._header = header

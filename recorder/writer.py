@@ -150,6 +150,11 @@ class RunWriter:
     def closed(self) -> bool:
         return self._closed
 
+    @property
+    def is_open(self) -> bool:
+        """Started and not yet closed."""
+        return self._writer is not None
+
     def close(self) -> None:
         """Writes the close-time metadata, the summary and footer; closes an owned file.
 
@@ -336,6 +341,7 @@ class RunWriter:
                 "attachment_sha256": hashlib.sha256(data).hexdigest(),
             },
         )
+        self.flush()  # durable now: a recorder killed later still has its scenario
 
     def add_metadata(self, name: str, data: Mapping[str, str]) -> None:
         """Writes a metadata record now."""

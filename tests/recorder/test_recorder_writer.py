@@ -247,3 +247,24 @@ def test_use_after_close_raises(tmp_path):
 def test_bad_options_raise(tmp_path, kwargs, match):
     with pytest.raises(ValueError, match=match):
         RunWriter(tmp_path / "run.mcap", **kwargs)
+
+
+def test_the_scenario_is_durable_before_the_file_is_closed(tmp_path):
+    path = tmp_path / "run.mcap"
+    w = RunWriter(path).start()
+    w.add_scenario(SCENARIO_TOML, "deadbeef")
+    live = read_run(path)  # as after a kill right now
+    assert (
+        live.truncated
+        and live.scenario.toml_text == SCENARIO_TOML
+        and live.scenario.attachment_intact
+    )
+    w.close()
+
+
+def test_recorder_needs_an_open_writer(tmp_path):
+    from recorder import Recorder
+
+    w = RunWriter(tmp_path / "run.mcap")
+    with pytest.raises(WriterStateError, match="started, open RunWriter"):
+        Recorder(w, classify=lambda k: None, header=lambda p: None)
