@@ -269,14 +269,25 @@ class Inbox:
         )
 
     def decode(self, key: str, payload: bytes) -> Message | None:
-        """The validated message, or None (then counted under one of REJECT_REASONS)."""
+        """The validated message, or None (then counted under one of REJECT_REASONS).
+
+        ``key`` may be a ``zenoh.KeyExpr`` and ``payload`` a ``zenoh.ZBytes``.
+        """
         try:
             return self._decode(str(key), payload)
         except Exception as exc:  # nothing received may raise out of here
             self.note("internal", key=str(key), detail=repr(exc))
             return None
 
-    def _decode(self, key: str, payload: bytes) -> Message | None:
+    def _decode(self, key: str, payload: Any) -> Message | None:
+        if isinstance(payload, str):
+            payload = payload.encode("utf-8", errors="surrogatepass")
+        elif not isinstance(payload, bytes | bytearray | memoryview):
+            to_bytes = getattr(payload, "to_bytes", None)  # zenoh.ZBytes (never int.to_bytes)
+            if isinstance(payload, int) or not callable(to_bytes):
+                self.note("not-json", key=key, detail=f"payload is a {type(payload).__name__}")
+                return None
+            payload = to_bytes()
         if len(payload) > MAX_PAYLOAD_BYTES:
             self.note("too-large", key=key, detail=f"{len(payload)} bytes")
             return None

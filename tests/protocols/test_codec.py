@@ -6,6 +6,7 @@ import logging
 
 import msgspec
 import pytest
+import zenoh
 
 from protocols import keys
 from protocols.codec import MAX_PAYLOAD_BYTES, REJECT_REASONS, Inbox, Stamper, encode
@@ -126,11 +127,17 @@ def test_logging_is_rate_limited(caplog: pytest.LogCaptureFixture) -> None:
     assert inbox.counts() == {"not-json": 101, "foreign-scenario": 1}
 
 
-@pytest.mark.parametrize("payload", [None, 12, "text", object()])
+@pytest.mark.parametrize("payload", [None, 12, "text", object(), 2**70])
 def test_odd_payload_objects_never_raise(payload: object) -> None:
     inbox = Inbox(FLEET, SCENARIO)
     assert inbox.decode(STATE_KEY, payload) is None  # type: ignore[arg-type]
-    assert sum(inbox.counts().values()) == 1
+    assert inbox.counts() == {"not-json": 1}
+
+
+def test_zenoh_types_accepted() -> None:
+    inbox = Inbox(FLEET, SCENARIO)
+    msg = inbox.decode(zenoh.KeyExpr(STATE_KEY), zenoh.ZBytes(GOOD))  # type: ignore[arg-type]
+    assert msg == sample_for(State)[1]
 
 
 def test_stamper_sequences_per_key() -> None:
