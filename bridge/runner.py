@@ -1,0 +1,96 @@
+"""The bridge's I/O loop: ``BridgeCore`` <-> ``LinkSet``, with the tlog and callbacks.
+
+One thread runs ``BridgeRunner.run``: it steps the core when something is due, writes its
+packets, waits on the links until the next deadline, feeds what arrives to the core, and
+hands setpoints, reports and events to the callbacks (where the bus glue publishes
+them). Commands come in through ``core.set_command`` from any thread.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from bridge.config import BridgeConfig
+from bridge.core import BridgeCore, BridgeEvent, SentSetpoint, VehicleReport
+from bridge.link import LinkSet, TlogWriter
+
+__all__ = ["RunnerHooks", "BridgeRunner", "run_bridge"]
+
+_MAX_WAIT = 0.05  # s: the longest the loop blocks, so that stop requests are prompt
+
+
+def _ignore(_: object) -> None:
+    return None
+
+
+@dataclass(frozen=True)
+class RunnerHooks:
+    """Callbacks, called on the runner's thread; keep them short."""
+
+    on_setpoint: Callable[[SentSetpoint], None] = _ignore
+    on_report: Callable[[VehicleReport], None] = _ignore
+    on_event: Callable[[BridgeEvent], None] = _ignore
+
+
+class BridgeRunner:
+    """Moves the core's bytes over the links until stopped."""
+
+    def __init__(self, core: BridgeCore, links: LinkSet, *, tlog: TlogWriter | None = None,
+                 hooks: RunnerHooks | None = None,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        self.core = core
+        self.links = links
+        self.tlog = tlog
+        self.hooks = hooks or RunnerHooks()
+        self.clock = clock
+
+    def run(self, stop: threading.Event, *, duration: float | None = None) -> None:
+        """Loop until ``stop`` is set (or ``duration`` s have passed)."""
+        end = None if duration is None else self.clock() + duration
+        while not stop.is_set() and (end is None or self.clock() < end):
+            self.run_once()
+
+    def run_once(self) -> None:
+        now = self.clock()
+        out = self.core.step(now)
+        for packet in out.packets:
+            self.links.write(packet.endpoint, packet.data)
+        if self.tlog is not None:
+            self.tlog.write_all(p.data for p in out.packets)
+        for sent in out.setpoints:
+            self.hooks.on_setpoint(sent)
+        wait = min(_MAX_WAIT, max(0.0, self.core.next_due(self.clock()) - self.clock()))
+        for url, data in self.links.poll(wait):
+            got = self.core.receive(data, self.clock(), endpoint=url)
+            if self.tlog is not None:
+                self.tlog.write_all(got.packets)
+            for report in got.reports:
+                self.hooks.on_report(report)
+        for event in self.core.drain_events():
+            self.hooks.on_event(event)
+
+
+def run_bridge(config: BridgeConfig, *, stop: threading.Event, arm_and_fly: bool = False,
+               tlog_path: str | os.PathLike[str] | None = None,
+               hooks: RunnerHooks | None = None, duration: float | None = None,
+               clock: Callable[[], float] = time.monotonic,
+               core: BridgeCore | None = None) -> BridgeCore:
+    """Open the links (and the tlog), run until ``stop``, close everything; return the core.
+
+    Pass ``core`` to keep a handle for ``set_command`` from other threads while it runs.
+    """
+    core = core or BridgeCore(config, arm_and_fly=arm_and_fly)
+    with LinkSet(config.unique_endpoints, source_system=config.own_sysid,
+                 source_component=config.own_compid) as links:
+        tlog = TlogWriter(tlog_path) if tlog_path is not None else None
+        try:
+            BridgeRunner(core, links, tlog=tlog, hooks=hooks, clock=clock).run(
+                stop, duration=duration)
+        finally:
+            if tlog is not None:
+                tlog.close()
+    return core

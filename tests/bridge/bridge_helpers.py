@@ -1,0 +1,105 @@
+"""Helpers for bridge tests: a bridge thread (bounded) and an event-driven collector."""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from bridge.config import BridgeConfig
+from bridge.core import BridgeCore, BridgeEvent, SentSetpoint, VehicleReport
+from bridge.fake_autopilot import FakeAutopilot
+from bridge.geodetic import GeoPoint
+from bridge.runner import RunnerHooks, run_bridge
+
+ORIGIN = GeoPoint(47.397742, 8.545594, 488.0)
+BRIDGE_LIFETIME = 30.0  # s: no bridge thread in these tests outlives this
+
+
+@dataclass
+class Collector:
+    """Everything a running bridge reported, with event-driven waits."""
+
+    reports: list[VehicleReport] = field(default_factory=list)
+    events: list[BridgeEvent] = field(default_factory=list)
+    setpoints: list[SentSetpoint] = field(default_factory=list)
+    cond: threading.Condition = field(default_factory=threading.Condition)
+    on_setpoint_extra: Callable[[SentSetpoint], None] | None = None
+
+    def hooks(self) -> RunnerHooks:
+        return RunnerHooks(on_setpoint=self._setpoint, on_report=self._add(self.reports),
+                           on_event=self._add(self.events))
+
+    def _add(self, target: list) -> Callable[[object], None]:
+        def add(item: object) -> None:
+            with self.cond:
+                target.append(item)
+                self.cond.notify_all()
+        return add
+
+    def _setpoint(self, sent: SentSetpoint) -> None:
+        self._add(self.setpoints)(sent)
+        if self.on_setpoint_extra is not None:
+            self.on_setpoint_extra(sent)
+
+    def wait_for(self, predicate: Callable[[], bool], timeout: float) -> bool:
+        deadline = time.monotonic() + timeout
+        with self.cond:
+            while not predicate():
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return False
+                self.cond.wait(left)
+            return True
+
+    def agent_reports(self, agent: int) -> list[VehicleReport]:
+        with self.cond:
+            return [r for r in self.reports if r.agent == agent]
+
+    def event_kinds(self, agent: int | None = None) -> list[str]:
+        with self.cond:
+            return [e.kind for e in self.events if agent is None or e.agent == agent]
+
+
+@dataclass
+class RunningBridge:
+    core: BridgeCore
+    seen: Collector
+    tlog: Path | None
+
+
+@contextmanager
+def running_bridge(config: BridgeConfig, *, arm_and_fly: bool = False,
+                   tlog: Path | None = None) -> Iterator[RunningBridge]:
+    """Run ``run_bridge`` in a thread; stop and join it (bounded) on exit."""
+    core = BridgeCore(config, arm_and_fly=arm_and_fly)
+    seen = Collector()
+    stop = threading.Event()
+    errors: list[BaseException] = []
+
+    def target() -> None:
+        try:
+            run_bridge(config, stop=stop, core=core, tlog_path=tlog, hooks=seen.hooks(),
+                       duration=BRIDGE_LIFETIME)
+        except BaseException as exc:  # surfaced in the test below
+            errors.append(exc)
+
+    thread = threading.Thread(target=target, name="bridge-under-test", daemon=True)
+    thread.start()
+    try:
+        yield RunningBridge(core, seen, tlog)
+    finally:
+        stop.set()
+        thread.join(timeout=5.0)
+        assert not thread.is_alive(), "bridge thread did not stop"
+    if errors:
+        raise errors[0]
+
+
+
+def config_for(fake: FakeAutopilot, n: int, **options: object) -> BridgeConfig:
+    options.setdefault("max_speed", 2.0)
+    return BridgeConfig.for_fleet(n, origin=ORIGIN, url=fake.bridge_url, **options)  # type: ignore[arg-type]
