@@ -19,8 +19,6 @@ COMMAND_MODULES: tuple[str, ...] = (
     "demo",
     "localize",
     "router",
-    "agent",
-    "coordinator",
     "e4",
 )
 
