@@ -1,9 +1,10 @@
 """Child process of the recorder tests (bounded lifetime; the test kills it by PID).
 
-python recorder_child.py writer OUT      RunWriter loop, prints "durable N" after
-                                         each flush, until killed or the deadline
-python recorder_child.py recorder OUT    Recorder fed by a thread, stops on
-                                         SIGINT/SIGTERM and closes the file
+``python -m tests.recorder.recorder_child writer OUT``: a RunWriter loop that prints
+"durable N" after each flush, until killed or its deadline.
+
+``python -m tests.recorder.recorder_child recorder OUT``: a Recorder fed by a thread;
+stops on SIGINT/SIGTERM and closes the file.
 """
 
 from __future__ import annotations
@@ -12,9 +13,14 @@ import sys
 import threading
 import time
 
-from recorder_helpers import SCENARIO_TOML, classify, header, position_of, state_payload
-
 from recorder import PositionFeed, Recorder, RunWriter, stop_on_signals
+from tests.recorder.recorder_helpers import (
+    SCENARIO_TOML,
+    classify,
+    header,
+    position_of,
+    state_payload,
+)
 
 MAX_SECONDS = 20.0
 BATCH = 50

@@ -7,10 +7,17 @@ import threading
 import time
 
 import pytest
-from recorder_helpers import FakeClock, check_schema, classify, header, position_of, state_payload
 
 from recorder import PositionFeed, Recorder, RunWriter, WriterStateError, read_run
 from recorder import foxglove as fg
+from tests.recorder.recorder_helpers import (
+    FakeClock,
+    check_schema,
+    classify,
+    header,
+    position_of,
+    state_payload,
+)
 
 T0 = 1_700_000_000_000_000_000
 FLEET = "shapeform/f1"

@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import pytest
-from recorder_helpers import check_schema
 
 from recorder import foxglove
+from tests.recorder.recorder_helpers import check_schema
 
 
 def test_schema_names_are_foxglove_names():

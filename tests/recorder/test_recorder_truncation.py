@@ -4,20 +4,16 @@ from __future__ import annotations
 
 import os
 import signal
-import subprocess
-import sys
-import threading
-from pathlib import Path
 
 import pytest
 from mcap.reader import make_reader
-from recorder_helpers import SCENARIO_TOML, STATE_SCHEMA, state_payload
 
 from recorder import NotAnMcapFileError, RunWriter, read_run
+from tests.helpers import PYTHON, wait_until
+from tests.recorder.recorder_helpers import SCENARIO_TOML, STATE_SCHEMA, state_payload
 
 T0 = 1_700_000_000_000_000_000
 TOPIC = "shapeform/f1/agent/1/state"
-CHILD = Path(__file__).with_name("recorder_child.py")
 CHILD_TIMEOUT_S = 20.0
 
 
@@ -140,52 +136,24 @@ def test_not_an_mcap_file_is_refused(tmp_path):
         read_run(path)
 
 
-def _start_child(mode, out):
-    return subprocess.Popen(
-        [sys.executable, str(CHILD), mode, str(out)],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        cwd=CHILD.parent,
-    )
+def _child_cmd(mode, out):
+    return [PYTHON, "-m", "tests.recorder.recorder_child", mode, str(out)]
 
 
-def _wait_for_line(proc, predicate, timeout_s=CHILD_TIMEOUT_S):
-    """Reads the child's stdout on a thread until a line satisfies predicate."""
-    found = threading.Event()
-    lines: list[str] = []
-
-    def pump():
-        for line in proc.stdout:
-            lines.append(line.strip())
-            if predicate(line.strip()):
-                found.set()
-                return
-
-    threading.Thread(target=pump, daemon=True).start()
-    assert found.wait(timeout_s), (
-        f"child said {lines[-3:]}; stderr: {proc.stderr.read() if proc.poll() is not None else ''}"
-    )
-    return lines[-1]
+def _durable(child, at_least):
+    """The last "durable N" the child printed, once N >= at_least."""
+    counts = [int(line.split()[1]) for line in child.stdout_lines if line.startswith("durable ")]
+    return counts[-1] if counts and counts[-1] >= at_least else None
 
 
-def _kill(proc):
-    if proc.poll() is None:
-        os.kill(proc.pid, signal.SIGKILL)
-    proc.wait(10)
-
-
-def test_sigkill_loses_at_most_the_open_chunk(tmp_path):
+def test_sigkill_loses_at_most_the_open_chunk(tmp_path, spawn):
     out = tmp_path / "killed.mcap"
-    proc = _start_child("writer", out)
-    try:
-        line = _wait_for_line(proc, lambda s: s.startswith("durable") and int(s.split()[1]) >= 2000)
-        durable = int(line.split()[1])
-        os.kill(proc.pid, signal.SIGKILL)
-        proc.wait(10)
-    finally:
-        _kill(proc)
-    assert proc.returncode == -signal.SIGKILL
+    child = spawn(_child_cmd("writer", out), timeout=CHILD_TIMEOUT_S)
+    durable = wait_until(
+        lambda: _durable(child, 2000), timeout=CHILD_TIMEOUT_S, what="2000 durable messages"
+    )
+    os.kill(child.pid, signal.SIGKILL)
+    assert child.proc.wait(timeout=CHILD_TIMEOUT_S) == -signal.SIGKILL
     run = read_run(out)
     seqs = [m.sequence for m in run.iter_messages()]
     assert run.truncated and "was cut" in run.cut_notice()
@@ -194,17 +162,13 @@ def test_sigkill_loses_at_most_the_open_chunk(tmp_path):
 
 
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
-def test_stop_signal_closes_the_file_with_summary(tmp_path, signum):
+def test_stop_signal_closes_the_file_with_summary(tmp_path, spawn, signum):
     out = tmp_path / "stopped.mcap"
-    proc = _start_child("recorder", out)
-    try:
-        _wait_for_line(proc, lambda s: s == "ready")
-        os.kill(proc.pid, signum)
-        stdout, stderr = proc.communicate(timeout=CHILD_TIMEOUT_S)
-    finally:
-        _kill(proc)
-    assert proc.returncode == 0, stderr
-    assert f"stopped True {signal.Signals(signum).name}" in stdout
+    child = spawn(_child_cmd("recorder", out), timeout=CHILD_TIMEOUT_S)
+    child.wait_for_line("^ready$", timeout=CHILD_TIMEOUT_S)
+    os.kill(child.pid, signum)
+    assert child.proc.wait(timeout=CHILD_TIMEOUT_S) == 0, child.stderr_lines
+    child.wait_for_line(f"^stopped True {signal.Signals(signum).name} ", timeout=CHILD_TIMEOUT_S)
     run = read_run(out)
     assert not run.truncated and run.cut_notice() is None
     assert run.run is not None and run.gaps is not None

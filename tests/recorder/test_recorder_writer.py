@@ -6,10 +6,10 @@ import json
 
 import pytest
 from mcap.reader import make_reader
-from recorder_helpers import SCENARIO_TOML, STATE_SCHEMA, FakeClock, state_payload
 
 from recorder import ChannelError, RunWriter, WriterStateError, read_run
 from recorder.names import META_RUN, META_SCENARIO, SCENARIO_ATTACHMENT, SCENARIO_MEDIA_TYPE
+from tests.recorder.recorder_helpers import SCENARIO_TOML, STATE_SCHEMA, FakeClock, state_payload
 
 T0 = 1_700_000_000_000_000_000
 TOPICS = [f"shapeform/f1/agent/{i}/state" for i in (1, 2, 3)]
