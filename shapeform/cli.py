@@ -19,6 +19,9 @@ COMMAND_MODULES: tuple[str, ...] = (
     "demo",
     "localize",
     "router",
+    "agent",
+    "coordinator",
+    "up",
     "e4",
 )
 

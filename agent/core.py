@@ -1,0 +1,140 @@
+"""What agent ``i`` knows and decides each tick, with no I/O (DESIGN.md §2, tick protocol).
+
+The process feeds :class:`AgentCore` the validated States of its ``G_tri`` neighbours and
+the coordinator's Gains; the core keeps the last few ticks of each and answers:
+
+* lockstep — are Gains(k) and every neighbour's State(k) here? (:meth:`lockstep_inputs`);
+* realtime — the newest of each, or why the agent must HOLD (:meth:`newest_inputs`);
+* the velocity ``u_i(k)`` from those inputs (:meth:`velocity`), by
+  ``formation.laws.agent_velocity`` with the per-axis gains the Gains message carries.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from formation import FormationGraph, LawSpec
+from formation.laws import agent_velocity
+from protocols.messages import Gains, State
+
+__all__ = ["Inputs", "AgentCore", "gains_problem"]
+
+
+@dataclass(frozen=True)
+class Inputs:
+    """What one tick's command is computed from (``hold_reason`` set: command zero)."""
+
+    gains: Gains | None
+    states: dict[int, State]  # 1-based neighbour id -> its State
+    hold_reason: str | None = None
+
+
+def gains_problem(msg: Gains, graph: FormationGraph) -> str | None:
+    """Why ``msg`` cannot drive this formation (sizes), or None when it can."""
+    if len(msg.weights) != graph.n_tri:
+        return f"gains tick {msg.tick}: expected {graph.n_tri} weights (G_tri edges), found {len(msg.weights)}"
+    if len(msg.axis_gains) != 2 * graph.n:
+        return f"gains tick {msg.tick}: expected {2 * graph.n} axis gains, found {len(msg.axis_gains)}"
+    return None
+
+
+class AgentCore:
+    """Agent ``agent`` (1-based) of ``graph``: neighbour tables, gains table, the law.
+
+    Not thread-safe: the process guards it with its own lock.
+    """
+
+    def __init__(self, agent: int, graph: FormationGraph, spec: LawSpec, *, keep_ticks: int = 8) -> None:
+        self.agent = agent
+        self.index = agent - 1
+        self.graph = graph
+        self.spec = spec
+        self.keep_ticks = keep_ticks
+        #: 1-based ids of the G_tri neighbours (1- and 2-hop in G).
+        self.neighbours: list[int] = [j + 1 for j in graph.tri_neighbours(self.index)]
+        self._states: dict[int, dict[int, State]] = {j: {} for j in self.neighbours}
+        self._gains: dict[int, Gains] = {}
+
+    def add_state(self, msg: State) -> bool:
+        """Keep a neighbour's State (False: not a neighbour, ignored)."""
+        table = self._states.get(msg.agent)
+        if table is None:
+            return False
+        table[msg.tick] = msg
+        return True
+
+    def add_gains(self, msg: Gains) -> None:
+        """Keep Gains (check :func:`gains_problem` first)."""
+        self._gains[msg.tick] = msg
+
+    def prune(self, tick: int) -> None:
+        """Forget what is older than ``tick - keep_ticks``."""
+        floor = tick - self.keep_ticks
+        for table in (self._gains, *self._states.values()):
+            for old in [t for t in table if t < floor]:
+                del table[old]
+
+    def lockstep_inputs(self, tick: int) -> Inputs | None:
+        """Gains(tick) and every neighbour's State(tick), or None while any is missing."""
+        gains = self._gains.get(tick)
+        if gains is None or gains.hold:
+            return None
+        states: dict[int, State] = {}
+        for j, table in self._states.items():
+            st = table.get(tick)
+            if st is None:
+                return None
+            states[j] = st
+        return Inputs(gains, states)
+
+    def missing(self, tick: int) -> tuple[list[int], str | None]:
+        """What lockstep tick ``tick`` still waits for: neighbour ids without State(tick), and
+        why the gains are not usable (None when Gains(tick) is here and not holding)."""
+        agents = [j for j, table in self._states.items() if tick not in table]
+        gains = self._gains.get(tick)
+        if gains is None:
+            return agents, "no gains"
+        if gains.hold:
+            return agents, f"coordinator holds: {gains.reason or 'no reason given'}"
+        return agents, None
+
+    def newest_inputs(self, tick: int, *, stale_ticks: int) -> Inputs:
+        """Realtime: the newest Gains and neighbour States; a hold reason when any is stale.
+
+        Data is stale when it is ``stale_ticks`` or more ticks older than ``tick``.
+        """
+        states: dict[int, State] = {}
+        for j, table in self._states.items():
+            if not table:
+                return Inputs(None, states, f"no state from agent-{j} yet")
+            st = table[max(table)]
+            if tick - st.tick >= stale_ticks:
+                return Inputs(None, states, f"stale state from agent-{j} ({tick - st.tick} ticks old)")
+            states[j] = st
+        if not self._gains:
+            return Inputs(None, states, "no gains yet")
+        gains = self._gains[max(self._gains)]
+        if tick - gains.tick >= stale_ticks:
+            return Inputs(gains, states, f"no gains for {tick - gains.tick} ticks")
+        if gains.hold:
+            return Inputs(gains, states, f"coordinator holds: {gains.reason or 'no reason given'}")
+        return Inputs(gains, states)
+
+    def velocity(self, own: tuple[float, float], inputs: Inputs) -> tuple[float, float, bool]:
+        """``(vx, vy, saturated)`` of ``u_i`` from ``inputs`` (zero when holding)."""
+        if inputs.hold_reason is not None or inputs.gains is None:
+            return 0.0, 0.0, False
+        n = self.graph.n
+        z = np.full((n, 2), np.nan)
+        z[self.index] = own
+        for j, st in inputs.states.items():
+            z[j - 1] = (st.x, st.y)
+        g = inputs.gains
+        v, saturated = agent_velocity(
+            self.index, z, self.graph, np.asarray(g.weights, dtype=float),
+            gain=self.spec.gain, axis_gains=np.asarray(g.axis_gains, dtype=float).reshape(n, 2),
+            max_speed=self.spec.max_speed,
+        )
+        return float(v[0]), float(v[1]), saturated

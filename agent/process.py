@@ -1,0 +1,74 @@
+"""``shapeform agent``: one agent as its own OS process on the bus (DESIGN.md §2).
+
+Tick ``k``: publish State(k); wait for Gains(k) and every ``G_tri`` neighbour's State(k)
+(lockstep: until they come; realtime: until a deadline inside the tick, then use the
+newest); publish Command(k) = ``u_i(k)``; the vehicle moves ``z_i(k+1) = z_i(k) + dt u_i(k)``.
+Data missing beyond the scenario's ``[bus]`` timeout puts the agent in HOLD (zero
+velocity, a Status with the reason); fresh data resumes it. A (re)starting agent asks the
+coordinator's snapshot where it was (:mod:`agent.snapshot`).
+"""
+
+from __future__ import annotations
+
+import logging
+from contextlib import ExitStack
+from dataclasses import dataclass, field
+
+from agent.errors import AgentConfigError
+from agent.lifecycle import Clocks, Presence, StopFlag, stop_on_signals
+from agent.loops import AgentRun
+from protocols.bus import BusConfig, open_session
+from scenario import Scenario
+
+__all__ = ["AgentConfig", "main"]
+
+_log = logging.getLogger("agent")
+
+
+@dataclass(frozen=True, kw_only=True)
+class AgentConfig:
+    """Everything one agent process needs (built by the CLI, or by tests directly).
+
+    ``mode`` None means the scenario's ``[bus] mode``. Times are seconds.
+    """
+
+    scenario: Scenario
+    agent: int  # 1-based id
+    bus: BusConfig
+    fleet: str
+    mode: str | None = None
+    clocks: Clocks = field(default_factory=Clocks)
+    stop: StopFlag = field(default_factory=StopFlag)
+    republish_s: float = 0.15  # lockstep: re-publish the waiting State this often
+    status_period_s: float = 1.0  # a Status (with reject counters) at least this often
+    snapshot_timeout_s: float = 1.0
+    startup_timeout_s: float = 120.0  # waiting for the coordinator and the neighbours
+    linger_s: float = 3.0  # after the last tick: keep answering until the coordinator leaves
+    deadline_fraction: float = 0.6  # realtime: wait this fraction of a tick for inputs
+    connect_retry_s: float = 10.0
+
+    def __post_init__(self) -> None:
+        n = self.scenario.n
+        if isinstance(self.agent, bool) or not isinstance(self.agent, int) or not 1 <= self.agent <= n:
+            raise AgentConfigError(f"--id {self.agent!r}: the scenario {self.scenario.name!r} has agents 1..{n}")
+        if self.tick_mode not in ("lockstep", "realtime"):
+            raise AgentConfigError(f'mode must be "lockstep" or "realtime", found {self.tick_mode!r}')
+        if not 0.0 < self.deadline_fraction < 1.0:
+            raise AgentConfigError(f"deadline_fraction must be in (0, 1), found {self.deadline_fraction}")
+        for name in ("republish_s", "status_period_s", "snapshot_timeout_s", "linger_s"):
+            if not getattr(self, name) > 0:
+                raise AgentConfigError(f"{name} must be > 0, found {getattr(self, name)!r}")
+
+    @property
+    def tick_mode(self) -> str:
+        """"lockstep" or "realtime"."""
+        return self.mode or self.scenario.bus.mode
+
+
+def main(config: AgentConfig) -> int:
+    """Run agent ``config.agent`` until its last tick or SIGTERM/SIGINT; 0 on a clean end."""
+    with stop_on_signals(config.stop), open_session(config.bus, retry_s=config.connect_retry_s) as session:
+        with ExitStack() as stack:
+            presence = stack.enter_context(Presence(session, config.fleet))
+            run = stack.enter_context(AgentRun(config, session, presence))
+            return run.run()

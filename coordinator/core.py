@@ -1,0 +1,114 @@
+"""What the coordinator knows and computes, with no I/O (DESIGN.md §2, tick protocol).
+
+It keeps the last few States of every agent, finds the ticks for which it holds all of
+them (lockstep) or the newest of each (realtime), and turns positions ``z`` (n, 2) into
+the Gains fields with ``FormationLaw.weights`` — so ``"optimal-constant"`` uses ``s_c*``
+frozen from the scenario's initial geometry, a fixed scale stays fixed, and
+``{ final = x }`` carries the per-axis gains ``Pi`` that ``scenario.law.law_for`` solved.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from formation import FormationLaw
+from protocols.messages import State
+
+__all__ = ["CoordinatorCore"]
+
+
+class CoordinatorCore:
+    """States by tick and agent, and the law. Not thread-safe: the process locks it."""
+
+    def __init__(self, law: FormationLaw, *, keep_ticks: int = 8) -> None:
+        self.law = law
+        self.n = law.graph.n
+        self.keep_ticks = keep_ticks
+        self._by_tick: dict[int, dict[int, State]] = {}
+        self._newest: dict[int, State] = {}
+        #: Wall-clock estimate of tick 0 from the States seen: min(t_ns - tick dt).
+        self.epoch_hint_ns: int | None = None
+        self._axis_gains = [float(a) for a in np.asarray(law.axis_gains, dtype=float).ravel()]
+
+    def add_state(self, msg: State, *, dt_ns: int) -> None:
+        """Keep ``msg`` (the latest one per agent and tick wins)."""
+        self._by_tick.setdefault(msg.tick, {})[msg.agent] = msg
+        newest = self._newest.get(msg.agent)
+        if newest is None or msg.tick >= newest.tick:
+            self._newest[msg.agent] = msg
+        hint = msg.t_ns - msg.tick * dt_ns
+        if self.epoch_hint_ns is None or hint < self.epoch_hint_ns:
+            self.epoch_hint_ns = hint
+
+    @property
+    def seen_any(self) -> bool:
+        """True once any State arrived (a restart: the agents are already running)."""
+        return bool(self._newest)
+
+    def complete_tick(self, at_least: int) -> int | None:
+        """The lowest tick >= ``at_least`` for which every agent's State is here."""
+        done = [t for t, by in self._by_tick.items() if t >= at_least and len(by) == self.n]
+        return min(done) if done else None
+
+    def positions(self, tick: int) -> np.ndarray:
+        """(n, 2) positions of a complete tick (see :meth:`complete_tick`)."""
+        by = self._by_tick[tick]
+        return np.array([[by[a].x, by[a].y] for a in range(1, self.n + 1)], dtype=float)
+
+    def missing(self, tick: int) -> list[int]:
+        """1-based ids of the agents without a State for ``tick``."""
+        by = self._by_tick.get(tick, {})
+        return [a for a in range(1, self.n + 1) if a not in by]
+
+    def stale(self, tick: int, *, stale_ticks: int) -> list[int]:
+        """Agents whose newest State is ``stale_ticks`` or more ticks old at ``tick`` (or absent)."""
+        out = []
+        for a in range(1, self.n + 1):
+            st = self._newest.get(a)
+            if st is None or tick - st.tick >= stale_ticks:
+                out.append(a)
+        return out
+
+    def newest_positions(self) -> np.ndarray | None:
+        """(n, 2) newest position of every agent; None until every agent was heard."""
+        if len(self._newest) < self.n:
+            return None
+        return np.array([[self._newest[a].x, self._newest[a].y] for a in range(1, self.n + 1)], dtype=float)
+
+    def newest_tick_of(self, agent: int) -> int | None:
+        """Tick of agent ``agent``'s newest State, or None."""
+        st = self._newest.get(agent)
+        return None if st is None else st.tick
+
+    def newest_tick(self) -> int | None:
+        """Highest tick of any State seen."""
+        return max((s.tick for s in self._newest.values()), default=None)
+
+    def gains_fields(self, z: np.ndarray | None) -> dict[str, Any]:
+        """Gains body fields (mode, scale, weights, axis_gains, normalize, mismatch) at ``z``.
+
+        With ``z`` None (not every agent heard yet) the weights are zeros and the scale is
+        the law's constant (or 0): the Gains must then say ``hold``.
+        """
+        spec = self.law.spec
+        if z is None:
+            scale, w, mismatch = (self.law.constant_scale or 0.0), np.zeros(self.law.graph.n_tri), None
+        else:
+            scale, w = self.law.weights(z)
+            mismatch = self.law.mismatch(z, scale)
+        return {
+            "mode": spec.mode,
+            "scale": float(scale),
+            "weights": [float(x) for x in w],
+            "axis_gains": self._axis_gains,
+            "normalize": spec.normalize if self.law.varying else None,
+            "mismatch": None if mismatch is None or not np.isfinite(mismatch) else float(mismatch),
+        }
+
+    def prune(self, tick: int) -> None:
+        """Forget ticks older than ``tick - keep_ticks``."""
+        floor = tick - self.keep_ticks
+        for old in [t for t in self._by_tick if t < floor]:
+            del self._by_tick[old]

@@ -1,0 +1,13 @@
+"""Exceptions of the coordinator process: one base class, subclasses that are also ValueErrors."""
+
+from __future__ import annotations
+
+__all__ = ["CoordinatorError", "CoordinatorConfigError"]
+
+
+class CoordinatorError(Exception):
+    """Base class of every error raised by `coordinator`."""
+
+
+class CoordinatorConfigError(CoordinatorError, ValueError):
+    """A coordinator configuration is impossible (bad mode, bad timing)."""

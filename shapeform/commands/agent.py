@@ -1,0 +1,46 @@
+"""``shapeform agent SCENARIO --id I``: one agent process (DESIGN.md §2)."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+
+from agent.errors import AgentError
+from agent.process import AgentConfig, main
+from formation import FormationError
+from protocols.errors import ProtocolError
+from scenario import ScenarioError
+from shapeform.commands.common import add_bus_args, bus_config_from_args, fleet_from_args
+from shapeform.commands.scenario_args import add_scenario_args, fail, scenario_from_args
+
+__all__ = ["register", "run", "configure_logging"]
+
+
+def configure_logging() -> None:
+    """One line per record on stderr: level and message (the launcher adds the prefix)."""
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(message)s")
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser("agent", help="run one agent process on the bus")
+    add_scenario_args(p, mode=True)
+    p.add_argument("--id", dest="agent_id", type=int, required=True, metavar="I", help="1-based agent id")
+    add_bus_args(p)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    configure_logging()
+    try:
+        scenario = scenario_from_args(args)
+        sender = f"agent-{args.agent_id}"
+        config = AgentConfig(
+            scenario=scenario, agent=args.agent_id, fleet=fleet_from_args(args, scenario_name=scenario.name),
+            bus=bus_config_from_args(args, default_user=sender),
+        )
+    except (ScenarioError, FormationError, ProtocolError, AgentError) as exc:
+        return fail(str(exc))
+    try:
+        return main(config)
+    except (ProtocolError, AgentError) as exc:
+        return fail(f"agent-{args.agent_id}: {exc}")

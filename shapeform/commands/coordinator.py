@@ -1,0 +1,39 @@
+"""``shapeform coordinator SCENARIO``: the coordinator process (DESIGN.md §2)."""
+
+from __future__ import annotations
+
+import argparse
+
+from coordinator.errors import CoordinatorError
+from coordinator.process import CoordinatorConfig, main
+from formation import FormationError
+from protocols.errors import ProtocolError
+from scenario import ScenarioError
+from shapeform.commands.agent import configure_logging
+from shapeform.commands.common import add_bus_args, bus_config_from_args, fleet_from_args
+from shapeform.commands.scenario_args import add_scenario_args, fail, scenario_from_args
+
+__all__ = ["register", "run"]
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser("coordinator", help="run the coordinator process (global scale and weights)")
+    add_scenario_args(p, mode=True)
+    add_bus_args(p)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    configure_logging()
+    try:
+        scenario = scenario_from_args(args)
+        config = CoordinatorConfig(
+            scenario=scenario, fleet=fleet_from_args(args, scenario_name=scenario.name),
+            bus=bus_config_from_args(args, default_user="coordinator"),
+        )
+    except (ScenarioError, FormationError, ProtocolError, CoordinatorError) as exc:
+        return fail(str(exc))
+    try:
+        return main(config)
+    except (ProtocolError, CoordinatorError, FormationError) as exc:
+        return fail(f"coordinator: {exc}")

@@ -1,0 +1,156 @@
+"""``shapeform up SCENARIO``: the router, the coordinator and n agents on localhost (DESIGN.md §2).
+
+Every child gets the same scenario file and overrides (so the same scenario hash), the
+same fleet and the router's endpoint (a free loopback port unless ``--router``). The
+launcher is itself a bus client: it observes every State and, at the end, prints the same
+metrics as ``simulate`` computed from what it observed (``--json``: one JSON object).
+The run directory (default ``runs/<timestamp>``) holds each child's log, the merged log,
+``metrics.json`` and ``trajectory.json`` (the observed samples).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from formation import FormationError
+from protocols.bus import BusConfig, open_session
+from protocols.errors import ProtocolError
+from protocols.security import read_password
+from scenario import Scenario, ScenarioError
+from scenario.law import law_for
+from shapeform.commands.common import fleet_from_args
+from shapeform.commands.scenario_args import add_scenario_args, fail, scenario_from_args
+from shapeform.launcher import PHASE_FLEET, PHASE_ROUTER, ChildSpec, Launcher, LaunchError
+from shapeform.observer import Observer
+from shapeform.progress import Progress
+from shapeform.report import format_metrics
+from shapeform.secure import LAUNCHER_USER, SecureRun, prepare_secure
+
+__all__ = ["register", "run", "scenario_argv", "fleet_specs", "free_endpoint"]
+
+_OVERRIDE_FLAGS = (("scale", "--scale"), ("normalize", "--normalize"), ("duration", "--duration"),
+                   ("rate_hz", "--rate-hz"), ("gain", "--gain"), ("max_speed", "--max-speed"), ("mode", "--mode"))
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser("up", help="run router, coordinator and agents as separate processes on localhost")
+    add_scenario_args(p, mode=True)
+    p.add_argument("--json", action="store_true", help="print one JSON object of metrics")
+    p.add_argument("--secure", action="store_true", help="router with user/password auth and an ACL")
+    p.add_argument("--fleet", help="key space shapeform/<fleet>/... (default: the scenario name)")
+    p.add_argument("--run-dir", dest="run_dir", type=Path, help="logs and results (default runs/<timestamp>)")
+    p.add_argument("--router", metavar="ENDPOINT", help="router listen endpoint (default: a free loopback port)")
+    p.add_argument("--timeout", type=float, help="give up after this many seconds (default 60 + 5 x duration)")
+    p.add_argument("--grace", type=float, default=5.0, help="seconds between SIGTERM and SIGKILL (default 5)")
+    p.set_defaults(func=run)
+
+
+def free_endpoint() -> str:
+    """``tcp/127.0.0.1:<port>`` with a port that was free a moment ago."""
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{sock.getsockname()[1]}"
+
+
+def scenario_argv(args: argparse.Namespace) -> tuple[str, ...]:
+    """The scenario path and the overrides exactly as given, for every child alike."""
+    out = [str(args.scenario)]
+    for attr, flag in _OVERRIDE_FLAGS:
+        value = getattr(args, attr, None)
+        if value is not None:
+            out += [flag, repr(value) if isinstance(value, float) else str(value)]
+    return tuple(out)
+
+
+def fleet_specs(scenario: Scenario, scenario_args: tuple[str, ...], *, endpoint: str, fleet: str,
+                secure: SecureRun | None) -> list[ChildSpec]:
+    """Router, coordinator and one agent per id; other processes join by appending a spec."""
+    bus = ("--connect", endpoint, "--fleet", fleet)
+
+    def env(user: str) -> dict[str, str]:
+        return {} if secure is None else secure.child_env(user)
+
+    router_args = ("router", "--listen", endpoint, *(secure.router_args() if secure else ()))
+    specs = [ChildSpec("router", router_args, phase=PHASE_ROUTER, ready=r"^router listening on ")]
+    specs.append(ChildSpec("coordinator", ("coordinator", *scenario_args, *bus), env=env("coordinator"),
+                           finishes=True, user="coordinator"))
+    for i in range(1, scenario.n + 1):
+        user = f"agent-{i}"
+        specs.append(ChildSpec(user, ("agent", *scenario_args, "--id", str(i), *bus), env=env(user),
+                               finishes=True, user=user))
+    return specs
+
+
+def _observer_bus(endpoint: str, secure: SecureRun | None) -> BusConfig:
+    if secure is None:
+        return BusConfig(mode="client", connect=(endpoint,))
+    password = read_password(secure.password_file(LAUNCHER_USER), user=LAUNCHER_USER)
+    return BusConfig(mode="client", connect=(endpoint,), user=LAUNCHER_USER, password=password)
+
+
+def _wait_run(launcher: Launcher, observer: Observer, progress: Progress, *, timeout: float) -> str | None:
+    """Until the coordinator and agents are done; returns why it stopped early, or None."""
+    deadline = time.monotonic() + timeout
+    while not launcher.finishers_done():
+        failed = launcher.failed()
+        if failed:
+            return "; ".join(f"{name} exited with code {code}" for name, code in failed)
+        if progress.stop.is_set():
+            return f"interrupted ({progress.stop.reason})"
+        if time.monotonic() > deadline:
+            return f"timed out after {timeout:.0f} s"
+        progress.show(observer.progress())
+        progress.stop.wait(0.2)
+    failed = launcher.failed()
+    return "; ".join(f"{name} exited with code {code}" for name, code in failed) if failed else None
+
+
+def _results(args: argparse.Namespace, scenario: Scenario, observer: Observer, run_dir: Path,
+             launcher: Launcher) -> dict[str, Any]:
+    metrics = observer.metrics(law_for(scenario), integrator=f"distributed-{args.mode or scenario.bus.mode}")
+    metrics.update(scenario=scenario.name, scenario_hash=scenario.hash, mode=args.mode or scenario.bus.mode,
+                   run_dir=str(run_dir), children=launcher.exit_codes())
+    (run_dir / "metrics.json").write_text(json.dumps(metrics, indent=1) + "\n", encoding="utf-8")
+    (run_dir / "trajectory.json").write_text(json.dumps(observer.trajectory()) + "\n", encoding="utf-8")
+    return metrics
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        scenario = scenario_from_args(args)
+        fleet = fleet_from_args(args, scenario_name=scenario.name)
+    except (ScenarioError, FormationError, ProtocolError) as exc:
+        return fail(str(exc))
+    run_dir = args.run_dir or Path("runs") / time.strftime("%Y%m%d-%H%M%S")
+    run_dir.mkdir(parents=True, exist_ok=True)
+    endpoint = args.router or free_endpoint()
+    secure = prepare_secure(run_dir, fleet=fleet, n_agents=scenario.n) if args.secure else None
+    specs = fleet_specs(scenario, scenario_argv(args), endpoint=endpoint, fleet=fleet, secure=secure)
+    timeout = args.timeout or 60.0 + 5.0 * scenario.control.duration
+    progress = Progress(sys.stderr)
+    with progress.signals(), Launcher(run_dir, grace_s=args.grace, before_line=progress.clear) as launcher:
+        try:
+            launcher.start_all([s for s in specs if s.phase == PHASE_ROUTER], stop=progress.stop)
+            with open_session(_observer_bus(endpoint, secure), retry_s=10.0) as session, \
+                    Observer(session, scenario, fleet=fleet) as observer:
+                launcher.start_all([s for s in specs if s.phase >= PHASE_FLEET], stop=progress.stop)
+                problem = _wait_run(launcher, observer, progress, timeout=timeout)
+                progress.clear()
+                launcher.stop_all(above=PHASE_ROUTER)
+                metrics = _results(args, scenario, observer, run_dir, launcher)
+        except (LaunchError, ProtocolError) as exc:
+            progress.clear()
+            return fail(str(exc))
+    if problem:
+        print(f"shapeform up: {problem} (logs in {run_dir})", file=sys.stderr)
+    print(json.dumps(metrics) if args.json else format_metrics(metrics, title=f"up {scenario.name} ({metrics['mode']})"))
+    if problem:
+        return 130 if progress.stop.is_set() else 1
+    return 0

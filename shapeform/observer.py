@@ -1,0 +1,131 @@
+"""The launcher's own bus client: it watches every State, the Gains and every Status.
+
+From the observed States it builds the run's samples ``z`` (ticks+1, n, 2) — the latest
+State of each agent and tick, carried forward over ticks an agent did not report (a
+realtime agent that skipped a tick, or one that was down) — and the metrics with
+``formation.simulate.trajectory_from_samples`` and ``formation.metrics.run_metrics``,
+exactly as ``simulate`` does for the in-process run.
+"""
+
+from __future__ import annotations
+
+import threading
+from typing import Any
+
+import numpy as np
+import zenoh
+
+from formation import FormationLaw
+from formation.metrics import run_metrics, shape_error
+from formation.simulate import trajectory_from_samples
+from protocols.bus import Received, Receiver, subscribe
+from protocols.codec import Inbox
+from protocols.keys import all_agents_wildcard, coordinator_status_key, gains_key
+from protocols.messages import Gains, State, Status
+from scenario import Scenario
+
+__all__ = ["Observer"]
+
+
+class Observer:
+    """Subscribes (use as a ``with`` block) and accumulates; thread-safe."""
+
+    def __init__(self, session: zenoh.Session, scenario: Scenario, *, fleet: str) -> None:
+        self.scenario = scenario
+        self.n = scenario.n
+        self.ticks = scenario.ticks
+        self._lock = threading.Lock()
+        self._pos: dict[tuple[int, int], tuple[float, float]] = {}
+        self._complete_upto = -1
+        self.last_gains: Gains | None = None
+        self.statuses: dict[str, Status] = {}
+        self.holds: list[tuple[str, int, str]] = []  # (sender, tick, reason) of each HOLD entered
+        self.inbox = Inbox(fleet, scenario.hash, n_agents=scenario.n, check_order=False)
+        self._subs = [
+            subscribe(session, all_agents_wildcard(fleet, "state"), Receiver(self.inbox, self._on_message)),
+            subscribe(session, gains_key(fleet), Receiver(self.inbox, self._on_message)),
+            subscribe(session, all_agents_wildcard(fleet, "status"), Receiver(self.inbox, self._on_message)),
+            subscribe(session, coordinator_status_key(fleet), Receiver(self.inbox, self._on_message)),
+        ]
+
+    def _on_message(self, rx: Received) -> None:
+        msg = rx.msg
+        with self._lock:
+            if isinstance(msg, State):
+                if 0 <= msg.tick <= self.ticks:
+                    self._pos[(msg.tick, msg.agent)] = (msg.x, msg.y)
+            elif isinstance(msg, Gains):
+                if self.last_gains is None or msg.tick >= self.last_gains.tick:
+                    self.last_gains = msg
+            elif isinstance(msg, Status):
+                before = self.statuses.get(msg.sender)
+                if msg.state == "hold" and (before is None or before.reason != msg.reason or before.state != "hold"):
+                    self.holds.append((msg.sender, msg.tick, msg.reason or ""))
+                self.statuses[msg.sender] = msg
+
+    def latest_complete_tick(self) -> int | None:
+        """Highest tick for which every agent's State was seen."""
+        with self._lock:
+            k = self._complete_upto + 1
+            while k <= self.ticks and all((k, a) in self._pos for a in range(1, self.n + 1)):
+                k += 1
+            self._complete_upto = k - 1
+            return None if k == 0 else k - 1
+
+    def progress(self) -> dict[str, Any]:
+        """tick, scale and shape error of the latest complete tick (for the progress line)."""
+        k = self.latest_complete_tick()
+        with self._lock:
+            g = self.last_gains
+            holding = sorted(s for s, st in self.statuses.items() if st.state == "hold")
+            z = None if k is None else np.array([self._pos[(k, a)] for a in range(1, self.n + 1)])
+        err = None if z is None else shape_error(z, self.scenario.graph.edges, self.scenario.shape_sq)[0]
+        return {"tick": k, "ticks": self.ticks, "scale": None if g is None else g.scale,
+                "shape_error": err, "holding": holding}
+
+    def samples(self) -> tuple[np.ndarray, np.ndarray, int]:
+        """``(t, z, filled)``: times (K+1,), positions (K+1, n, 2), count of carried-forward samples."""
+        z = np.empty((self.ticks + 1, self.n, 2))
+        filled = 0
+        with self._lock:
+            last = {a: tuple(self.scenario.initial[a - 1]) for a in range(1, self.n + 1)}
+            for k in range(self.ticks + 1):
+                for a in range(1, self.n + 1):
+                    p = self._pos.get((k, a))
+                    if p is None:
+                        filled += 1
+                        p = last[a]
+                    last[a] = p
+                    z[k, a - 1] = p
+        return np.arange(self.ticks + 1) * self.scenario.control.dt, z, filled
+
+    def metrics(self, law: FormationLaw, *, integrator: str) -> dict[str, Any]:
+        """The ``simulate`` metrics of the observed run, plus what the bus showed."""
+        t, z, filled = self.samples()
+        traj = trajectory_from_samples(law, t, z, integrator=integrator)
+        out = run_metrics(traj, law, shape_points=self.scenario.shape_points)
+        with self._lock:
+            rejected: dict[str, int] = {}
+            for st in self.statuses.values():
+                for reason, count in st.rejected.items():
+                    rejected[reason] = rejected.get(reason, 0) + count
+            out["observed"] = {
+                "states": len(self._pos), "carried_forward": filled, "holds": len(self.holds),
+                "rejected": rejected, "launcher_rejected": self.inbox.counts(),
+            }
+        return out
+
+    def trajectory(self) -> dict[str, Any]:
+        """``{"t": [...], "z": [[[x, y], ...], ...]}`` of the samples (JSON floats are exact)."""
+        t, z, _ = self.samples()
+        return {"t": t.tolist(), "z": z.tolist()}
+
+    def close(self) -> None:
+        for sub in self._subs:
+            sub.undeclare()
+
+    def __enter__(self) -> Observer:
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self.close()
