@@ -2,8 +2,8 @@
 (DESIGN.md §2 and §3, "MCAP").
 
 Modules, one job each: `writer` (RunWriter over mcap's Writer), `core` (Recorder: queue
-and writer thread), `gaps` (per-sender sequence gaps), `positions` and `foxglove` (the
-Foxglove views), `reader` and `salvage` (reading whole and cut files), `shutdown`
+and writer thread), `gaps` (per-sender sequence gaps), `positions`, `foxglove` and
+`foxglove_schemas` (the Foxglove views), `reader` and `salvage` (reading whole and cut files), `shutdown`
 (SIGINT/SIGTERM to a stop flag), `names` (names stored in the file).
 """
 

@@ -151,7 +151,7 @@ class RunFile:
         parts = []
         if self.truncated:
             parts.append(
-                f"{self.path} was cut (no summary/footer: the recorder did not close it): the "
+                f"{self.path} was cut (no valid footer: the recorder did not close it): the "
                 f"last {self.unreadable_bytes} of {self.size_bytes} bytes are not a complete "
                 f"record; read {self.message_count} messages from {self.chunk_count} complete chunks"
             )
