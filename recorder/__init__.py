@@ -3,8 +3,8 @@
 
 Modules, one job each: `writer` (RunWriter over mcap's Writer), `core` (Recorder: queue
 and writer thread), `gaps` (per-sender sequence gaps), `positions`, `foxglove` and
-`foxglove_schemas` (the Foxglove views), `reader` and `salvage` (reading whole and cut files), `shutdown`
-(SIGINT/SIGTERM to a stop flag), `names` (names stored in the file).
+`foxglove_schemas` (the Foxglove views), `reader` and `salvage` (reading whole and cut
+files), `shutdown` (SIGINT/SIGTERM to a stop flag), `names` (names stored in the file).
 """
 
 from recorder.core import Recorder, RecorderStats
