@@ -231,3 +231,18 @@ def test_acl_shape() -> None:
     # zenoh 1.10.2 itself accepts the section
     cfg = zenoh.Config()
     cfg.insert_json5("access_control", json.dumps(acl))
+
+
+def test_as_dict_nests_the_settings(tmp_path: Path) -> None:
+    cfg = BusConfig(
+        mode="router", listen=["tcp/127.0.0.1:7500"], credentials_file="/c", acl=acl_config("f", 1)
+    )
+    doc = cfg.as_dict()
+    assert doc["mode"] == "router"
+    assert doc["listen"] == {"endpoints": ["tcp/127.0.0.1:7500"]}
+    assert doc["scouting"] == {"multicast": {"enabled": False}}
+    assert doc["transport"]["auth"]["usrpwd"] == {"dictionary_file": "/c"}
+    path = tmp_path / "z.json5"
+    path.write_text(json.dumps(doc))
+    loaded = zenoh.Config.from_file(str(path))
+    assert zget(loaded, "access_control/enabled") is True

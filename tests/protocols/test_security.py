@@ -7,19 +7,36 @@ dropped it would arrive first) and with a short bounded wait otherwise.
 
 from __future__ import annotations
 
+import json
+import os
 import queue
+import stat
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import ExitStack
+from pathlib import Path
 
 import pytest
 import zenoh
 
 from protocols import keys
-from protocols.bus import BusConfig, declare_liveliness, open_session, watch_liveliness
+from protocols.bus import (
+    BusConfig,
+    declare_liveliness,
+    open_session,
+    watch_liveliness,
+    write_zenoh_config,
+)
 from protocols.errors import BusOpenError
-from protocols.security import generate_credentials, write_credentials
-from tests.helpers import Child, start_router
+from protocols.security import acl_config, generate_credentials, write_credentials
+from tests.helpers import (
+    Child,
+    free_port,
+    shapeform_cmd,
+    start_router,
+    wait_until,
+)
+from tests.helpers import spawn as spawn_child
 
 pytestmark = pytest.mark.slow
 
@@ -57,12 +74,10 @@ def secured_router(
     scenario.write_text(SCENARIO_TOML)
     creds = generate_credentials(3)
     write_credentials(tmp / "usrpwd.txt", creds)
-    from tests.helpers import spawn
-
     children: list[Child] = []
 
     def spawner(cmd: list[str], *, timeout: float, **kw: object) -> Child:
-        child = spawn(cmd, timeout=timeout, **kw)  # type: ignore[arg-type]
+        child = spawn_child(cmd, timeout=timeout, **kw)  # type: ignore[arg-type]
         children.append(child)
         return child
 
@@ -208,9 +223,15 @@ def test_liveliness_tokens_only_for_oneself(bus: Secured) -> None:
     done.wait(QUIET_S)
     extra = [events.get_nowait() for _ in range(events.qsize())]
     assert extra == []
+
     # a liveliness query is allowed and sees only the legitimate token
-    replies = list(watcher.liveliness().get(keys.alive_wildcard(FLEET), timeout=5))
-    assert [str(r.ok.key_expr) for r in replies if r.ok] == [keys.alive_key(FLEET, "agent-1")]
+    # (a query may briefly lag the subscriber's notification: poll with a deadline)
+    def tokens() -> list[str]:
+        replies = watcher.liveliness().get(keys.alive_wildcard(FLEET), timeout=2)
+        return sorted(str(r.ok.key_expr) for r in replies if r.ok is not None)
+
+    wait_until(tokens, timeout=10, what="a liveliness query answer")
+    assert tokens() == [keys.alive_key(FLEET, "agent-1")]
     own.undeclare()
     assert events.get(timeout=10) == ("agent-1", False)
     forged.undeclare()
@@ -260,3 +281,30 @@ def test_only_the_coordinator_serves_the_snapshot(bus: Secured) -> None:
     assert answers == [b"coordinator-snapshot"]
     served.undeclare()
     forged.undeclare()
+
+
+def test_written_config_file_secures_a_router(spawn: Callable[..., Child], tmp_path: Path) -> None:
+    """The JSON5 file written for zenohd, given to `shapeform router --config`."""
+    creds = generate_credentials(3)
+    write_credentials(tmp_path / "usrpwd.txt", creds)
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    cfg = BusConfig(
+        mode="router",
+        listen=[endpoint],
+        credentials_file=str(tmp_path / "usrpwd.txt"),
+        acl=acl_config(FLEET, 3),
+    )
+    path = write_zenoh_config(tmp_path / "router.json5", cfg)
+    assert stat.S_IMODE(os.stat(path).st_mode) == 0o600
+    doc = json.loads(path.read_text())
+    assert doc["transport"]["auth"]["usrpwd"]["dictionary_file"].endswith("usrpwd.txt")
+    assert doc["access_control"]["default_permission"] == "deny"
+    router = spawn(shapeform_cmd("router", "--config", str(path)), timeout=60)
+    router.wait_for_line(f"^router listening on {endpoint}$", timeout=30)
+    with pytest.raises(BusOpenError):
+        with open_session(BusConfig(connect=[endpoint])):
+            pass
+    login = BusConfig(connect=[endpoint], user="bridge", password=creds["bridge"])
+    with open_session(login) as session:
+        assert session.info.routers_zid()
+    assert router.terminate() == 0
