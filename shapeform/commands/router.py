@@ -128,12 +128,10 @@ def main(cfg: BusConfig, *, stop: threading.Event | None = None) -> int:
             print(f"shapeform router: cannot start on {endpoints}: {exc}", file=sys.stderr)
             return 1
         try:
-            secured = " (auth" + (" + ACL)" if cfg.acl is not None else ")")
-            print(
-                f"router listening on {','.join(endpoints)}"
-                + (secured if cfg.credentials_file else ""),
-                flush=True,
-            )
+            if cfg.credentials_file:
+                what = "user/password auth + ACL" if cfg.acl is not None else "user/password auth"
+                print(f"shapeform router: {what} enabled", file=sys.stderr, flush=True)
+            print(f"router listening on {','.join(endpoints)}", flush=True)
             while not stop.wait(0.5):
                 pass
         finally:

@@ -195,3 +195,14 @@ def test_router_bad_arguments(
 ) -> None:
     assert cli_main(["router", *argv]) == 2
     assert match in capsys.readouterr().err
+
+
+def test_router_port_in_use(zenoh_router: tuple[Child, str], spawn: Callable[..., Child]) -> None:
+    _, endpoint = zenoh_router
+    second = spawn(shapeform_cmd("router", "--listen", endpoint), timeout=60)
+    assert second.proc.wait(timeout=30) == 1
+    wait_until(
+        lambda: any("cannot start" in ln for ln in second.stderr_lines),
+        timeout=10,
+        what="the router's error line",
+    )

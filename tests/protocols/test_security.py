@@ -86,7 +86,12 @@ def secured_router(
             spawner,
             extra_args=["--credentials", str(tmp / "usrpwd.txt"), "--acl-scenario", str(scenario)],
         )
-        assert "(auth + ACL)" in router.stdout_lines[0]
+        wait_until(
+            lambda: "shapeform router: user/password auth + ACL enabled" in router.stderr_lines,
+            timeout=10,
+            what="the router's security line",
+        )
+        assert router.stdout_lines == [f"router listening on {endpoint}"]
         yield endpoint, creds
     finally:
         for child in children:
