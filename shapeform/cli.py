@@ -23,6 +23,8 @@ COMMAND_MODULES: tuple[str, ...] = (
     "coordinator",
     "up",
     "e4",
+    "compose",
+    "ping",
 )
 
 
