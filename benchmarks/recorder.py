@@ -20,7 +20,7 @@ import struct
 import sys
 import tempfile
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from multiprocessing.connection import Connection
 from pathlib import Path
@@ -31,10 +31,9 @@ from typing import Any, Protocol
 _HERE = Path(__file__).resolve().parent
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _HERE]
 
-import msgspec  # noqa: E402
-
 from protocols import codec, keys, messages  # noqa: E402
 from recorder import Recorder, RunWriter, read_run  # noqa: E402
+from recorder.glue import classify, header  # noqa: E402
 
 __all__ = ["RATES", "GOAL_RATE", "Source", "PipeSource", "measure", "main"]
 
@@ -131,34 +130,6 @@ class PipeSource:
                 deliver(key_of[agent], bytes(view[pos : pos + length]), now())
                 pos += length
                 delivered += 1
-
-
-class _Header(msgspec.Struct):
-    """The common header fields the recorder needs (others ignored)."""
-
-    t_ns: int
-    seq: int
-    sender: str
-    boot: int
-
-
-_HEADER = msgspec.json.Decoder(_Header)
-
-
-def classify(key: str) -> tuple[str, Mapping[str, Any]] | None:
-    """The bus glue's classifier, previewed: schema name and JSON schema from protocols."""
-    info = keys.try_parse_key(key)
-    if info is None:
-        return None
-    return messages.schema_name(info.msg_type), messages.json_schema(info.msg_type)
-
-
-def header(payload: bytes) -> tuple[int, int, str, int] | None:
-    try:
-        h = _HEADER.decode(payload)
-    except msgspec.DecodeError:
-        return None
-    return h.t_ns, h.seq, h.sender, h.boot
 
 
 @dataclass(frozen=True)

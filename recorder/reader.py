@@ -10,6 +10,7 @@ unreadable bytes; `RunFile.cut_notice()` is the sentence to print.
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 import struct
 from collections.abc import Collection, Iterator, Mapping
@@ -90,6 +91,8 @@ class ScenarioInfo:
     hash: str  # as the processes computed it
     toml_text: str | None  # None if the attachment is missing
     attachment_intact: bool  # attachment bytes match the recorded sha256
+    overrides: Mapping[str, Any] | None = None  # command-line overrides; None: not stored
+    fleet: str | None = None  # the key space recorded; None: not stored
 
 
 @dataclass(frozen=True)
@@ -131,7 +134,14 @@ class RunFile:
             "attachment_sha256"
         )
         text = found.data.decode("utf-8", errors="replace") if found is not None else None
-        return ScenarioInfo(meta.get("name", ""), meta.get("hash", ""), text, intact)
+        return ScenarioInfo(
+            meta.get("name", ""),
+            meta.get("hash", ""),
+            text,
+            intact,
+            overrides=_json_object(meta.get("overrides")),
+            fleet=meta.get("fleet"),
+        )
 
     @property
     def gaps(self) -> GapReport | None:
@@ -285,6 +295,17 @@ def _channels(
             )
         )
     return tuple(out)
+
+
+def _json_object(text: str | None) -> dict[str, Any] | None:
+    """A JSON object stored as a metadata string; None if absent or not an object."""
+    if text is None:
+        return None
+    try:
+        value = json.loads(text)
+    except ValueError:
+        return None
+    return value if isinstance(value, dict) else None
 
 
 def _metadata(records: list[Metadata]) -> dict[str, dict[str, str]]:

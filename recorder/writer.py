@@ -313,16 +313,32 @@ class RunWriter:
 
     # -- scenario and metadata ---------------------------------------------------------
 
-    def add_scenario(self, toml_text: str, sha: str, *, name: str | None = None) -> None:
+    def add_scenario(
+        self,
+        toml_text: str,
+        sha: str,
+        *,
+        name: str | None = None,
+        overrides: Mapping[str, Any] | None = None,
+        fleet: str | None = None,
+    ) -> None:
         """Stores the scenario file as attachment ``scenario.toml`` (media type
         ``application/toml``) and metadata ``shapeform.scenario`` {name, hash, ...}.
 
         `sha` is the scenario hash the processes put in their messages (as computed by
-        the scenario package); `name` defaults to the TOML's top-level ``name``.
+        the scenario package from the text *and* the command-line overrides); `name`
+        defaults to the TOML's top-level ``name``. `overrides` (JSON-able, stored as the
+        JSON string ``overrides``) let a reader rebuild the scenario the run used, and
+        check it against `sha`; `fleet` is the key space recorded (``fleet``).
         """
         data = toml_text.encode("utf-8")
         if name is None:
             name = str(tomllib.loads(toml_text).get("name", ""))
+        extra: dict[str, str] = {}
+        if overrides is not None:
+            extra["overrides"] = json.dumps(dict(overrides), sort_keys=True)
+        if fleet is not None:
+            extra["fleet"] = fleet
         writer = self._require_writer()
         now = self._wall_clock()
         writer.add_attachment(
@@ -339,6 +355,7 @@ class RunWriter:
                 "hash": sha,
                 "attachment": SCENARIO_ATTACHMENT,
                 "attachment_sha256": hashlib.sha256(data).hexdigest(),
+                **extra,
             },
         )
         self.flush()  # durable now: a recorder killed later still has its scenario

@@ -1,0 +1,163 @@
+"""``shapeform record``: every sample of one fleet into one MCAP file (DESIGN.md §2, §3).
+
+The recorder subscribes to ``shapeform/<fleet>/**`` and nothing else: it never puts a
+sample (the secure ACL lets the ``recorder`` user read only; its one declaration besides
+the subscriber is its liveliness token ``alive/recorder``). Each sample is handed to
+`Recorder.on_sample` from Zenoh's callback thread with its receive time; the writer
+thread turns it into an MCAP message (`recorder.core`). The scenario (text, hash and the
+command-line overrides that entered the hash) is stored in the file before the
+subscription starts, with the Foxglove position channels derived from the States.
+
+Once subscribed it prints one line ``recording <fleet> to <path>`` (launchers and tests
+wait for it). SIGINT/SIGTERM (or ``stop_after_s``) stop it: the session is closed first,
+then the queue is drained and the file finished (summary, index, ``shapeform.gaps``),
+and a summary line is printed.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TextIO
+
+import zenoh
+
+from protocols.bus import BusConfig, declare_liveliness, open_session
+from protocols.keys import fleet_wildcard, validate_fleet
+from recorder.core import DEFAULT_MAX_QUEUE, Recorder, RecorderStats
+from recorder.errors import RecorderError
+from recorder.glue import classify, header, position_feed
+from recorder.shutdown import StopFlag, stop_on_signals
+from recorder.writer import RunWriter
+from scenario import Scenario
+
+__all__ = ["RecordConfig", "RecordConfigError", "SampleSink", "main", "check", "READY_LINE"]
+
+#: The line printed once subscribed: ``recording <fleet> to <path>``.
+READY_LINE = "recording {fleet} to {path}"
+#: Sender name of the recorder (its liveliness token and bus user).
+SENDER = "recorder"
+
+_log = logging.getLogger("recorder")
+
+
+class RecordConfigError(RecorderError, ValueError):
+    """A record configuration that cannot work (the message names the setting)."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class RecordConfig:
+    """Everything one recorder process needs (built by the CLI, or by tests directly).
+
+    ``fleet`` None means the scenario name. ``stop_after_s`` None: until a signal.
+    """
+
+    scenario: Scenario
+    out: Path
+    bus: BusConfig
+    fleet: str | None = None
+    stop_after_s: float | None = None
+    connect_retry_s: float = 10.0
+    max_queue: int = DEFAULT_MAX_QUEUE
+    positions: bool = True  # derive the Foxglove position channels
+    stream: TextIO = field(default_factory=lambda: sys.stdout)
+
+    @property
+    def fleet_name(self) -> str:
+        return validate_fleet(self.fleet or self.scenario.name)
+
+
+def check(config: RecordConfig) -> str:
+    """Validates `config` without connecting; returns a one-line description.
+
+    Raises RecordConfigError (or the protocols error of a bad fleet) naming the problem.
+    """
+    fleet = config.fleet_name
+    out = Path(config.out)
+    parent = out.parent if str(out.parent) else Path(".")
+    if out.is_dir():
+        raise RecordConfigError(f"--out {out}: is a directory; give a file name such as run.mcap")
+    if not parent.is_dir():
+        raise RecordConfigError(f"--out {out}: directory {parent} does not exist")
+    if not os.access(parent, os.W_OK):
+        raise RecordConfigError(f"--out {out}: directory {parent} is not writable")
+    if config.stop_after_s is not None and not config.stop_after_s > 0:
+        raise RecordConfigError(f"--stop-after must be > 0 s, found {config.stop_after_s}")
+    if config.max_queue <= 0:
+        raise RecordConfigError(f"max_queue must be > 0 samples, found {config.max_queue}")
+    return (
+        f"record {config.scenario.name} (hash {config.scenario.hash}): would subscribe to "
+        f"{fleet_wildcard(fleet)} on {config.bus.describe()} and write {out}"
+    )
+
+
+class SampleSink:
+    """The Zenoh subscriber callback: every PUT sample to `Recorder.on_sample`.
+
+    Never raises into Zenoh and never blocks; DELETE samples and callback errors are
+    counted, not recorded.
+    """
+
+    def __init__(self, recorder: Recorder, *, clock_ns: Callable[[], int] = time.time_ns) -> None:
+        self._recorder = recorder
+        self._clock_ns = clock_ns
+        self.deletes = 0
+        self.errors = 0
+
+    def __call__(self, sample: zenoh.Sample) -> None:
+        try:
+            if sample.kind != zenoh.SampleKind.PUT:
+                self.deletes += 1
+                return
+            self._recorder.on_sample(
+                str(sample.key_expr), sample.payload.to_bytes(), self._clock_ns()
+            )
+        except Exception:  # a callback must never raise into zenoh
+            self.errors += 1
+
+
+def _summary(path: Path, stats: RecorderStats, sink: SampleSink) -> str:
+    return (
+        f"recorded {stats.written} messages to {path} (dropped {stats.dropped_queue_full} "
+        f"on a full queue, {stats.malformed} malformed, {stats.unclassified} unclassified, "
+        f"{stats.gaps_missing} missing by sequence, {sink.deletes} deletes ignored, "
+        f"{sink.errors} callback errors)"
+    )
+
+
+def _record(config: RecordConfig, stop: StopFlag, fleet: str) -> tuple[RecorderStats, SampleSink]:
+    scenario = config.scenario
+    edges = [(int(a) + 1, int(b) + 1) for a, b in scenario.graph.edges]
+    feed = position_feed(edges) if config.positions else None
+    with RunWriter(config.out) as writer:
+        writer.add_scenario(
+            scenario.text, scenario.hash, name=scenario.name,
+            overrides=scenario.overrides, fleet=fleet,
+        )  # fmt: skip
+        recorder = Recorder(
+            writer, classify=classify, header=header, positions=feed, max_queue=config.max_queue
+        )
+        sink = SampleSink(recorder)
+        with recorder, open_session(config.bus, retry_s=config.connect_retry_s) as session:
+            subscriber = session.declare_subscriber(fleet_wildcard(fleet), sink)
+            token = declare_liveliness(session, fleet, SENDER)
+            print(READY_LINE.format(fleet=fleet, path=config.out), file=config.stream, flush=True)
+            stop.wait(config.stop_after_s)
+            token.undeclare()
+            subscriber.undeclare()
+        return recorder.stats(), sink
+
+
+def main(config: RecordConfig) -> int:
+    """Record until SIGINT/SIGTERM (or `stop_after_s`); 0 when the file was finished."""
+    fleet = config.fleet_name
+    check(config)
+    with stop_on_signals() as stop:
+        stats, sink = _record(config, stop, fleet)
+    print(_summary(Path(config.out), stats, sink), file=config.stream, flush=True)
+    return 0
