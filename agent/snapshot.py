@@ -69,7 +69,9 @@ def query_snapshot(session: zenoh.Session, inbox: Inbox, *, fleet: str, timeout:
     """
     answered = False
     snap = Snapshot()
-    for reply in session.get(snapshot_key(fleet), timeout=timeout):
+    # every reply shares the snapshot key: without NONE, zenoh would keep only the last one
+    replies = session.get(snapshot_key(fleet), timeout=timeout, consolidation=zenoh.ConsolidationMode.NONE)
+    for reply in replies:
         sample = reply.ok
         if sample is None:
             continue

@@ -21,7 +21,7 @@ _REALTIME_RETRY_S = 0.2
 
 
 def lockstep_reason(tick: int, agents: list[int], gains: str | None, waited_s: float) -> str:
-    """The HOLD reason of a lockstep wait, naming what is missing."""
+    """The HOLD reason of a lockstep wait, naming what is missing (stable while it waits)."""
     if agents:
         names = ", ".join(f"agent-{j}" for j in agents)
         return f"stale state from {names} (none for tick {tick} after {waited_s:.1f} s)"
@@ -50,7 +50,7 @@ def _await_lockstep(run: AgentRun, tick: int) -> Inputs | None:
             return inputs
         now = mono()
         if now - started >= stale_s:
-            if run.set_hold(lockstep_reason(tick, missing[0], missing[1], now - started)):
+            if run.set_hold(lockstep_reason(tick, missing[0], missing[1], stale_s)):
                 run.publish_command(tick, 0.0, 0.0, saturated=False, gains_tick=None)
         if now - last_pub >= cfg.republish_s:
             run.publish_state(tick)

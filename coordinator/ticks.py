@@ -30,7 +30,7 @@ def _lockstep_wait_reason(run: CoordinatorRun, next_tick: int, waited_s: float) 
         expect = max(next_tick, run.core.newest_tick() or 0)
         missing = run.core.missing(expect)
     names = ", ".join(f"agent-{a}" for a in missing) or "nobody (states of older ticks)"
-    return f"waiting for the state of tick {expect} from {names} for {waited_s:.1f} s"
+    return f"no state of tick {expect} from {names} for {waited_s:.1f} s"
 
 
 def run_lockstep(run: CoordinatorRun) -> int | None:
@@ -64,7 +64,7 @@ def run_lockstep(run: CoordinatorRun) -> int | None:
             run.republish_gains()
             last_pub = now
         if now - waiting_since >= stale_s:
-            run.set_hold(_lockstep_wait_reason(run, next_tick, now - waiting_since))
+            run.set_hold(_lockstep_wait_reason(run, next_tick, stale_s))
         run.maybe_status()
     return None
 

@@ -40,6 +40,8 @@ class Observer:
         self.last_gains: Gains | None = None
         self.statuses: dict[str, Status] = {}
         self.holds: list[tuple[str, int, str]] = []  # (sender, tick, reason) of each HOLD entered
+        self.transitions: list[tuple[str, str, int]] = []  # (sender, new state, tick)
+        self._newest: dict[int, State] = {}
         self.inbox = Inbox(fleet, scenario.hash, n_agents=scenario.n, check_order=False)
         self._subs = [
             subscribe(session, all_agents_wildcard(fleet, "state"), Receiver(self.inbox, self._on_message)),
@@ -54,6 +56,9 @@ class Observer:
             if isinstance(msg, State):
                 if 0 <= msg.tick <= self.ticks:
                     self._pos[(msg.tick, msg.agent)] = (msg.x, msg.y)
+                newest = self._newest.get(msg.agent)
+                if newest is None or msg.tick >= newest.tick:
+                    self._newest[msg.agent] = msg
             elif isinstance(msg, Gains):
                 if self.last_gains is None or msg.tick >= self.last_gains.tick:
                     self.last_gains = msg
@@ -61,7 +66,19 @@ class Observer:
                 before = self.statuses.get(msg.sender)
                 if msg.state == "hold" and (before is None or before.reason != msg.reason or before.state != "hold"):
                     self.holds.append((msg.sender, msg.tick, msg.reason or ""))
+                if before is None or before.state != msg.state:
+                    self.transitions.append((msg.sender, msg.state, msg.tick))
                 self.statuses[msg.sender] = msg
+
+    def newest_state(self, agent: int) -> State | None:
+        """Agent ``agent``'s State with the highest tick seen."""
+        with self._lock:
+            return self._newest.get(agent)
+
+    def status(self, sender: str) -> Status | None:
+        """The last Status of ``sender``."""
+        with self._lock:
+            return self.statuses.get(sender)
 
     def latest_complete_tick(self) -> int | None:
         """Highest tick for which every agent's State was seen."""

@@ -1,0 +1,107 @@
+"""Faults on a real bus: a killed agent or coordinator puts the fleet in HOLD with a stated
+reason; restarting the process resumes the run (DESIGN.md §2)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+import pytest
+
+from formation.metrics import shape_error
+from formation.simulate import simulate_euler
+from scenario.law import law_for
+from shapeform.observer import Observer
+from tests.helpers import Child, wait_until
+from tests.runtime.fleet import SCENARIOS, Fleet, probe
+
+E1 = SCENARIOS / "paper-e1.toml"
+
+
+def _holding(obs: Observer, sender: str, needle: str) -> bool:
+    st = obs.status(sender)
+    return st is not None and st.state == "hold" and needle in (st.reason or "")
+
+
+def _hold_tick(obs: Observer, sender: str, needle: str) -> int:
+    return min(t for s, t, r in obs.holds if s == sender and needle in r)
+
+
+def _running_after(obs: Observer, sender: str, tick: int) -> bool:
+    return any(s == sender and state == "running" and t > tick for s, state, t in obs.transitions)
+
+
+def _final_shape_error(obs: Observer) -> float:
+    _, z, _ = obs.samples()
+    return shape_error(z[-1], obs.scenario.graph.edges, obs.scenario.shape_sq)[0]
+
+
+def _wait_tick(obs: Observer, tick: int, *, timeout: float = 60.0) -> None:
+    wait_until(lambda: (obs.latest_complete_tick() or -1) >= tick, timeout=timeout, interval=0.02,
+               what=f"every agent's state of tick {tick}")
+
+
+@pytest.mark.slow
+def test_realtime_agent_killed_then_restarted(spawn: Callable[..., Child], zenoh_router: tuple[Child, str]) -> None:
+    fleet = Fleet(spawn, zenoh_router[1], E1, ["--mode", "realtime", "--duration", "10"])
+    victim = 2
+    neighbours = [f"agent-{j + 1}" for j in fleet.scenario.graph.tri_neighbours(victim - 1)]
+    with probe(fleet) as obs:
+        fleet.start()
+        _wait_tick(obs, 25)
+        fleet.children[f"agent-{victim}"].kill()  # SIGKILL by PID
+        for name in neighbours:
+            wait_until(lambda n=name: _holding(obs, n, f"agent-{victim}"), timeout=10, what=f"{name} HOLD")
+        last = obs.newest_state(victim)
+        assert last is not None
+        for name in neighbours:
+            assert _hold_tick(obs, name, f"agent-{victim}") - last.tick <= 3, obs.holds
+        fleet.start_agent(victim)
+        for name in neighbours:
+            wait_until(lambda n=name: _running_after(obs, n, last.tick), timeout=30, what=f"{name} to resume")
+        codes = fleet.wait_done(timeout=60)
+    assert all(code == 0 for code in codes.values()), (codes, fleet.logs())
+    assert _final_shape_error(obs) < 1e-3
+
+
+@pytest.mark.slow
+def test_realtime_coordinator_killed_then_restarted(spawn: Callable[..., Child],
+                                                    zenoh_router: tuple[Child, str]) -> None:
+    fleet = Fleet(spawn, zenoh_router[1], E1, ["--mode", "realtime", "--duration", "10"])
+    agents = [f"agent-{i}" for i in range(1, fleet.scenario.n + 1)]
+    with probe(fleet) as obs:
+        fleet.start()
+        _wait_tick(obs, 25)
+        fleet.children["coordinator"].kill()
+        for name in agents:
+            wait_until(lambda n=name: _holding(obs, n, "no gains"), timeout=10, what=f"{name} HOLD")
+        held_at = max(_hold_tick(obs, name, "no gains") for name in agents)
+        fleet.start_coordinator()
+        for name in agents:
+            wait_until(lambda n=name: _running_after(obs, n, held_at), timeout=30, what=f"{name} to resume")
+        codes = fleet.wait_done(timeout=60)
+    assert all(code == 0 for code in codes.values()), (codes, fleet.logs())
+    assert _final_shape_error(obs) < 1e-3
+
+
+@pytest.mark.slow
+def test_lockstep_agent_restart_still_equals_euler(spawn: Callable[..., Child],
+                                                   zenoh_router: tuple[Child, str]) -> None:
+    """Lockstep waits for the restarted agent, which resumes from the snapshot: still exact."""
+    fleet = Fleet(spawn, zenoh_router[1], E1, ["--mode", "lockstep", "--duration", "20"])
+    victim = 3
+    with probe(fleet) as obs:
+        fleet.start()
+        _wait_tick(obs, 50)
+        fleet.children[f"agent-{victim}"].kill()
+        neighbours = [f"agent-{j + 1}" for j in fleet.scenario.graph.tri_neighbours(victim - 1)]
+        for name in neighbours:
+            wait_until(lambda n=name: _holding(obs, n, f"agent-{victim}"), timeout=15, what=f"{name} HOLD")
+        fleet.start_agent(victim)
+        codes = fleet.wait_done(timeout=90)
+    assert all(code == 0 for code in codes.values()), (codes, fleet.logs())
+    sc = fleet.scenario
+    reference = simulate_euler(law_for(sc), sc.initial, duration=sc.control.duration, dt=sc.control.dt)
+    _, z, filled = obs.samples()
+    assert filled == 0
+    assert float(np.max(np.abs(z - reference.z))) < 1e-9

@@ -1,0 +1,47 @@
+"""`shapeform up` in lockstep equals the in-process Euler run (DESIGN.md §2: ~1e-9)."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from formation.simulate import simulate_euler
+from scenario import load_scenario
+from scenario.law import law_for
+from tests.helpers import Child, shapeform_cmd
+from tests.runtime.fleet import SCENARIOS
+
+TOLERANCE = 1e-9
+
+
+def run_up(spawn: Callable[..., Child], run_dir: Path, *args: str, timeout: float = 120.0) -> dict:
+    child = spawn(shapeform_cmd("up", *args, "--json", "--run-dir", str(run_dir)), timeout=timeout)
+    code = child.proc.wait(timeout=timeout)
+    child.close()
+    assert code == 0, f"up exited {code}:\n" + "\n".join(child.stderr_lines[-40:])
+    return json.loads(child.stdout_lines[-1])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["paper-e1", "hexagon-6"])
+def test_lockstep_equals_euler(spawn: Callable[..., Child], tmp_path: Path, name: str) -> None:
+    path = SCENARIOS / f"{name}.toml"
+    metrics = run_up(spawn, tmp_path, str(path), "--duration", "4", "--mode", "lockstep")
+    scenario = load_scenario(path, overrides={"duration": 4.0, "mode": "lockstep"})
+    reference = simulate_euler(law_for(scenario), scenario.initial, duration=4.0, dt=scenario.control.dt)
+    observed = json.loads((tmp_path / "trajectory.json").read_text())
+    z = np.array(observed["z"])
+    assert z.shape == reference.z.shape
+    diff = float(np.max(np.abs(z - reference.z)))
+    assert diff < TOLERANCE, f"max |z_up - z_euler| = {diff:.3e}"
+    assert metrics["ticks"] == scenario.ticks == 200
+    assert metrics["observed"]["carried_forward"] == 0
+    assert metrics["observed"]["holds"] == 0
+    assert metrics["integrator"] == "distributed-lockstep"
+    np.testing.assert_allclose(metrics["final_positions"], reference.z[-1], rtol=0, atol=TOLERANCE)
+    assert set(metrics["children"]) == {"router", "coordinator", *(f"agent-{i}" for i in range(1, scenario.n + 1))}
+    assert (tmp_path / "logs" / "agent-1.log").is_file()
