@@ -55,6 +55,7 @@ def test_bridge_tlog_reads_back(tmp_path: Path,
         seen = bridge.seen
         bridge.core.set_command(2, 0.5, 0.0, time.monotonic())
         assert seen.wait_for(lambda: len(seen.agent_reports(2)) >= 20, 10.0)
+        assert seen.wait_for(lambda: "ack" in seen.event_kinds(), 10.0)
     wall_end = time.time()
     counts = bridge.core.counters()
 
