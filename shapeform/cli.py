@@ -23,6 +23,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "coordinator",
     "up",
     "e4",
+    "replay",
     "record",
     "compose",
     "ping",

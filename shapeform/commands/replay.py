@@ -1,0 +1,67 @@
+"""``shapeform replay RUN.mcap``: republish a recording on the bus (DESIGN.md §3).
+
+Safety rule: the traffic goes to the fleet ``replay-<fleet>`` unless ``--fleet`` names
+another one, so that a live bridge never acts on replayed commands (see
+``recorder.replay``).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from protocols.errors import ProtocolError
+from recorder.errors import RecorderError
+from recorder.replay import REPLAY_PREFIX, ReplayConfig, main
+from shapeform.commands.common import add_bus_args, bus_config_from_args
+from shapeform.commands.scenario_args import fail
+
+__all__ = ["register", "run"]
+
+_DESCRIPTION = f"""\
+Republish the samples of a recording byte for byte, with their recorded relative timing
+(receive times) divided by --speed, and report the messages per channel.
+
+Safety rule: by default the key prefix shapeform/<fleet>/ is rewritten to
+shapeform/{REPLAY_PREFIX}<fleet>/, so live processes of <fleet> (a bridge to real
+autopilots!) never act on replayed commands. Replaying onto the recorded fleet needs
+--allow-recorded-fleet. Payloads are unchanged: their headers still carry the recorded
+scenario hash, senders and sequence numbers. Derived (Foxglove) channels are skipped.
+A cut file is replayed up to its last complete chunk."""
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser(
+        "replay",
+        help=f"republish a recording on the bus (under fleet {REPLAY_PREFIX}<fleet> by default)",
+        description=_DESCRIPTION,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("run", metavar="RUN.mcap", type=Path, help="a file written by shapeform record")
+    p.add_argument("--speed", type=float, default=1.0, help="time scale: 2 replays twice as fast (default 1)")
+    p.add_argument("--loop", action="store_true", help="replay again and again until SIGINT/SIGTERM")
+    p.add_argument("--allow-recorded-fleet", dest="allow_recorded_fleet", action="store_true",
+                   help="allow --fleet to be the recorded fleet itself (live processes will act on it)")
+    p.add_argument("--wait-subscribers", dest="wait_subscribers", type=float, default=1.0, metavar="SECONDS",
+                   help="wait at most this long for a subscriber before the first message (default 1)")
+    add_bus_args(p)
+    p.set_defaults(func=run)
+    for action in p._actions:
+        if action.dest == "fleet":
+            action.help = f"fleet to publish under (default {REPLAY_PREFIX}<recorded fleet>)"
+
+
+def run(args: argparse.Namespace) -> int:
+    if not args.run.is_file():
+        return fail(f"{args.run}: no such recording")
+    if not args.speed > 0:
+        return fail(f"--speed must be > 0, found {args.speed}")
+    try:
+        config = ReplayConfig(
+            path=args.run, bus=bus_config_from_args(args), speed=args.speed, fleet=args.fleet,
+            loop=args.loop, allow_recorded_fleet=args.allow_recorded_fleet,
+            wait_subscribers_s=max(0.0, args.wait_subscribers),
+        )  # fmt: skip
+        return main(config)
+    except (ProtocolError, RecorderError, OSError) as exc:
+        return fail(f"replay: {exc}")
