@@ -21,6 +21,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "router",
     "agent",
     "coordinator",
+    "localizer",
     "up",
     "e4",
     "replay",
