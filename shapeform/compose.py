@@ -28,6 +28,7 @@ from importlib.metadata import version
 from pathlib import Path, PurePosixPath
 from typing import Any
 
+from protocols.bus import BusConfig
 from protocols.keys import agent_sender, validate_fleet
 from protocols.security import acl_config, generate_credentials, usernames, write_credentials
 from scenario import Scenario
@@ -86,6 +87,7 @@ class ComposeOptions:
     def __post_init__(self) -> None:
         if self.fleet is not None:
             validate_fleet(self.fleet)
+        BusConfig(mode="router", connect=self.router_connect)  # BusConfigError names a bad one
 
 
 def _fleet(scenario: Scenario, options: ComposeOptions) -> str:
@@ -258,8 +260,8 @@ def router_config(
 
 # --- text -----------------------------------------------------------------------------
 
-_PLAIN = re.compile(r"^(?:[A-Za-z0-9_./]|-(?=[A-Za-z0-9]))[A-Za-z0-9_./:@=+-]*$")
-_NUMERIC_LOOKING = re.compile(r"^(?=.*[0-9])[-+0-9.:_eExXoObB]*$")
+_PLAIN = re.compile(r"^(?:[A-Za-z0-9_./]|-+[A-Za-z0-9])[A-Za-z0-9_./:@=+-]*$")
+_NUMERIC_LOOKING = re.compile(r"^(?=.*[0-9])[-+0-9a-fA-F.:_xXoO]*$")
 _YAML11_WORDS = {"y", "n", "yes", "no", "on", "off", "true", "false", "null", "~", ".inf", ".nan"}
 _WIDTH = 100
 
