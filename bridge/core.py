@@ -159,14 +159,14 @@ class BridgeCore:
 
     def _setpoint(self, vehicle: VehicleState, now: float
                   ) -> tuple[SentSetpoint, OutgoingPacket] | None:
+        seq = vehicle.sequence
+        if self.arm_and_fly and (seq is None or not seq.allows_setpoints):
+            return None  # ArduPilot before take-off, or autopilot type not known yet
         resolved = self._gate.resolve(vehicle.agent, now)
         self._note_hold(vehicle, resolved, now)
         vz, hold, detail = 0.0, resolved.hold, resolved.detail
         vx, vy = resolved.vx, resolved.vy
-        seq = vehicle.sequence
-        if self.arm_and_fly:
-            if seq is None or not seq.allows_setpoints:
-                return None  # ArduPilot before take-off, or autopilot type not known yet
+        if seq is not None:
             if seq.holds_horizontal:
                 vx, vy, vz = 0.0, 0.0, seq.vz
                 hold, detail = "arm-and-fly", f"agent {vehicle.agent}: arm-and-fly {seq.phase.value}"

@@ -153,10 +153,14 @@ class FakeAutopilot:
         return f"{scheme}:{self.host}:{self.port}"
 
     # ---- control -------------------------------------------------------------------
-    def go_silent(self, sysid: int, silent: bool = True) -> None:
+    def go_silent(self, sysid: int, *, silent: bool = True) -> None:
         """Stop (or resume) everything vehicle ``sysid`` sends, heartbeats included."""
         with self._cond:
             self.vehicles[sysid].silent = silent
+
+    def inject(self, data: bytes) -> None:
+        """Send raw bytes as they are (garbage, corrupted packets) to every peer."""
+        self._transport.send(bytes(data))
 
     def snapshot(self, sysid: int) -> dict[str, object]:
         with self._cond:

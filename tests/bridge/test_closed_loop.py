@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import socket
 import time
 from collections.abc import Callable
 
@@ -94,7 +93,7 @@ def test_heartbeat_loss_is_reported_and_recovery_too(fake_autopilot: Factory) ->
         assert lost.t - silent_at <= 1.5 + 1.0 + 0.3  # timeout + one heartbeat period
         assert "agent 2 (sysid 2): no heartbeat for" in lost.message
         assert "heartbeat-lost" not in seen.event_kinds(1)
-        fake.go_silent(2, False)
+        fake.go_silent(2, silent=False)
         assert seen.wait_for(lambda: "heartbeat-ok" in seen.event_kinds(2), WAIT)
         assert bridge.core.counters()["heartbeats_lost"] == 1
 
@@ -104,12 +103,10 @@ def test_garbage_bad_crc_and_unknown_sysid_on_the_link(fake_autopilot: Factory) 
     with running_bridge(config_for(fake, 1)) as bridge:
         seen = bridge.seen
         assert seen.wait_for(lambda: seen.agent_reports(1), WAIT)
-        peer = next(iter(fake._transport.peers))  # the bridge's UDP address
         corrupt = bytearray(PacketEncoder(source_system=1, source_component=1).heartbeat())
         corrupt[11] ^= 0x01
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-            s.sendto(b"\x01\x02garbage bytes\x00", peer)
-            s.sendto(bytes(corrupt), peer)
+        fake.inject(b"\x01\x02garbage bytes\x00")
+        fake.inject(bytes(corrupt))
         core = bridge.core
         assert seen.wait_for(lambda: core.counters()["bad_crc"] >= 1, WAIT)
         assert seen.wait_for(lambda: core.counters()["garbage_bytes"] >= 16, WAIT)
