@@ -17,22 +17,13 @@ from dataclasses import dataclass, field
 import zenoh
 
 from protocols.codec import Inbox
-from protocols.keys import PREFIX, validate_fleet
+from protocols.keys import snapshot_key
 from protocols.messages import Gains, State, Status
 
-__all__ = ["SNAPSHOT_ATTACHMENT_MAX", "Snapshot", "snapshot_key", "query_snapshot"]
+__all__ = ["SNAPSHOT_ATTACHMENT_MAX", "Snapshot", "query_snapshot"]
 
 #: Longest attachment (a data key) a snapshot reply may carry, bytes.
 SNAPSHOT_ATTACHMENT_MAX = 512
-
-
-def snapshot_key(fleet: str) -> str:
-    """``shapeform/<fleet>/coordinator/snapshot``.
-
-    TODO(protocols): protocols.keys has no builder for this queryable key yet (nor an ACL
-    rule for it: see shapeform.launcher.runtime_acl); move it there when it does.
-    """
-    return f"{PREFIX}/{validate_fleet(fleet)}/coordinator/snapshot"
 
 
 @dataclass

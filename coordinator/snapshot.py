@@ -12,7 +12,7 @@ from collections.abc import Callable
 
 import zenoh
 
-from agent.snapshot import snapshot_key
+from protocols.keys import snapshot_key
 
 __all__ = ["SnapshotStore"]
 

@@ -5,7 +5,8 @@ DESIGN.md §2 (security). ``RUN_DIR/credentials`` is the router's usrpwd diction
 (``RUN_DIR/secrets/<user>``, mode 0600) through ``SHAPEFORM_ZENOH_USER`` and
 ``SHAPEFORM_ZENOH_PASSWORD_FILE`` — never on the command line. The ACL is
 ``protocols.security.acl_config`` plus the rules the coordinator's snapshot queryable
-needs, and a read-only ``launcher`` user for the launcher's own observer session.
+needs (protocols names them), egress of declarations (see :func:`runtime_acl`) and a
+read-only ``launcher`` user for the launcher's own observer session.
 """
 
 from __future__ import annotations
@@ -16,9 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from agent.snapshot import snapshot_key
 from protocols.bus import ENV_VARS
-from protocols.keys import agent_sender
 from protocols.security import acl_config, generate_credentials, write_credentials
 
 __all__ = ["LAUNCHER_USER", "SecureRun", "runtime_acl", "prepare_secure"]
@@ -27,29 +26,20 @@ __all__ = ["LAUNCHER_USER", "SecureRun", "runtime_acl", "prepare_secure"]
 LAUNCHER_USER = "launcher"
 
 
-def _rule(rule_id: str, flow: str, messages: list[str], key: str) -> dict[str, Any]:
-    return {"id": rule_id, "permission": "allow", "flows": [flow], "messages": messages, "key_exprs": [key]}
-
-
 def runtime_acl(fleet: str, n_agents: int) -> dict[str, Any]:
-    """``acl_config(fleet, n)`` plus the snapshot queryable rules and the ``launcher`` user.
+    """``acl_config(fleet, n)`` plus a read-only ``launcher`` user (the observer session), and
+    egress of subscriber/queryable declarations to every user.
 
-    TODO(protocols): the snapshot rules belong in protocols.security.acl_config.
+    Without that egress a declared publisher never learns that anyone subscribes, and
+    zenoh 1.10.2 then drops every put after the first at the sender (checked on a real
+    router: one State in five arrived). TODO(protocols): move the rule into acl_config.
     """
     acl = acl_config(fleet, n_agents)
-    key = snapshot_key(fleet)
-    acl["rules"] += [
-        _rule("snapshot-serve", "ingress", ["declare_queryable", "reply"], key),
-        _rule("snapshot-queries-in", "egress", ["query"], key),
-        _rule("snapshot-ask", "ingress", ["query"], key),
-    ]
-    agents = {agent_sender(i) for i in range(1, n_agents + 1)}
+    acl["rules"].append({"id": "learn-declarations", "permission": "allow", "flows": ["egress"],
+                         "messages": ["declare_subscriber", "declare_queryable"],
+                         "key_exprs": [f"shapeform/{fleet}/**"]})
     for policy in acl["policies"]:
-        users = {u for s in acl["subjects"] if s["id"] in policy["subjects"] for u in s["usernames"]}
-        if "coordinator" in users:
-            policy["rules"] += ["snapshot-serve", "snapshot-queries-in"]
-        if users & agents:
-            policy["rules"].append("snapshot-ask")
+        policy["rules"].append("learn-declarations")
     acl["subjects"].append({"id": f"user-{LAUNCHER_USER}", "usernames": [LAUNCHER_USER]})
     acl["policies"].append({"id": f"policy-{LAUNCHER_USER}", "rules": ["subscribe", "receive"],
                             "subjects": [f"user-{LAUNCHER_USER}"]})
