@@ -24,8 +24,9 @@ COMMAND_MODULES: tuple[str, ...] = (
     "localizer",
     "up",
     "e4",
-    "replay",
     "record",
+    "replay",
+    "analyze",
     "compose",
     "ping",
 )

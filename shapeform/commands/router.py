@@ -25,6 +25,7 @@ from protocols.errors import ProtocolError
 from protocols.keys import validate_fleet
 from protocols.security import acl_config
 from scenario import ScenarioError, load_scenario
+from shapeform.commands.check import add_check_arg, run_check
 from shapeform.commands.scenario_args import fail
 
 __all__ = ["register", "run", "main", "router_config_from_args"]
@@ -63,6 +64,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     parser.add_argument(
         "--fleet", help="fleet name of the ACL key space (default: the scenario name)"
     )
+    add_check_arg(parser)
     parser.set_defaults(func=run)
 
 
@@ -148,5 +150,7 @@ def run(args: argparse.Namespace) -> int:
         cfg.to_zenoh_config()
     except (ProtocolError, ScenarioError) as exc:
         return fail(str(exc))
+    if args.check:
+        return run_check(args, role="router", bus=cfg)
     zenoh.try_init_log_from_env()
     return main(cfg)

@@ -1,0 +1,98 @@
+"""Every service's command and healthcheck of the compose files passes ``shapeform … --check``.
+
+Run in-process exactly as written (container paths mapped to the host, secure variant
+with its environment and real secret files). A command whose subcommand or ``--check``
+does not exist yet is skipped, naming what it needs.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import shlex
+from contextlib import redirect_stdout
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from shapeform.cli import main as cli_main
+from shapeform.compose import write_secrets
+from tests.deploy.compose_env import (
+    LocalStack,
+    generated_json,
+    generated_text,
+    interpolate,
+    merge,
+    subcommands,
+    supports_check,
+)
+from tests.helpers import REPO, free_port
+
+SCENARIOS = {"paper-e1": "scenarios/paper-e1.toml", "paper-e4": "scenarios/paper-e4.toml"}
+SNIPPET = (
+    "add `add_check_arg(parser)` in register() and `if args.check: return run_check(args, "
+    "role=...)` in run() (shapeform.commands.check)"
+)
+
+
+def _doc(scenario: str, secure: bool, secrets: Path) -> dict[str, Any]:
+    env = {"SHAPEFORM_SECRETS": str(secrets)}
+    if secure and scenario != SCENARIOS["paper-e1"]:  # only E1's router config is checked in
+        conf = secrets.parent / "router.secure.json5"
+        conf.write_text(generated_text(str(REPO / scenario), "--router-config", "--secure"))
+        env["SHAPEFORM_ROUTER_CONFIG"] = str(conf)
+    doc = interpolate(generated_json(scenario), env)
+    if secure:
+        doc = merge(doc, interpolate(generated_json(scenario, "--secure"), env))
+    return doc
+
+
+def _cases() -> list[Any]:
+    cases = []
+    for key, path in SCENARIOS.items():
+        doc = generated_json(path)
+        for variant in ("base", "secure"):
+            for name, svc in doc["services"].items():
+                if "profiles" in svc:
+                    continue  # not started by `docker-compose up` for this scenario
+                for what in ("command", "healthcheck"):
+                    if name == "router" and what == "healthcheck":
+                        continue  # a shell test of the listening socket (test_compose_run)
+                    cases.append(pytest.param(path, variant, name, what, id=f"{key}-{variant}-{name}-{what}"))
+    return cases
+
+
+def _argv(stack: LocalStack, name: str, what: str) -> list[str]:
+    if name == "router":
+        return stack.command(name)[3:]
+    argv = stack.healthcheck(name) if what == "healthcheck" else stack.command(name)
+    return argv[3:]  # drop "python -m shapeform"
+
+
+@pytest.mark.parametrize(("scenario", "variant", "name", "what"), _cases())
+def test_service_passes_check(
+    scenario: str, variant: str, name: str, what: str, tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str],
+) -> None:
+    secrets = tmp_path / "secrets"
+    write_secrets(secrets, 4 if "e1" in scenario else 3)
+    doc = _doc(scenario, variant == "secure", secrets)
+    stack = LocalStack(doc, spawner=lambda *a, **k: None, volumes={"runs": tmp_path}, port=free_port())
+    argv = _argv(stack, name, what)
+    command = argv[0]
+    if command not in subcommands():
+        pytest.skip(f"needs `shapeform {command}` (not on main yet): then {SNIPPET}")
+    if not supports_check(command):
+        pytest.skip(f"`shapeform {command}` has no --check yet: {SNIPPET}")
+    for key in list(os.environ):
+        if key.startswith("SHAPEFORM_"):
+            monkeypatch.delenv(key)
+    for key, value in stack.environment(name).items():
+        monkeypatch.setenv(key, value)
+    out = io.StringIO()
+    with redirect_stdout(out):
+        code = cli_main([*argv, "--check"])
+    err = capsys.readouterr().err
+    assert code == 0, f"shapeform {shlex.join(argv)} --check -> {code}: {err}"
+    assert out.getvalue().strip(), "--check printed nothing"
