@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING
 
 import zenoh
 
+from agent.bearing_sensor import BearingSensor, BearingSensorError
 from agent.core import AgentCore, Inputs, gains_problem
 from agent.lifecycle import Presence
 from agent.snapshot import Snapshot, query_snapshot
@@ -15,8 +16,15 @@ from agent.ticks import run_lockstep, run_realtime
 from agent.vehicle import Vehicle, make_vehicle
 from protocols.bus import Publisher, Received, Receiver, declare_liveliness, subscribe
 from protocols.codec import Inbox, Stamper
-from protocols.keys import agent_sender, agent_status_key, cmd_key, gains_key, state_key
-from protocols.messages import Command, Gains, State, Status
+from protocols.keys import (
+    agent_sender,
+    agent_status_key,
+    bearing_key,
+    cmd_key,
+    gains_key,
+    state_key,
+)
+from protocols.messages import Bearing, Command, Gains, State, Status
 
 if TYPE_CHECKING:
     from agent.process import AgentConfig
@@ -45,7 +53,10 @@ class AgentRun:
             "state": state_key(config.fleet, config.agent),
             "cmd": cmd_key(config.fleet, config.agent),
             "status": agent_status_key(config.fleet, config.agent),
+            "bearing": bearing_key(config.fleet, config.agent),
         }
+        self.sensor = None if sc.target is None else BearingSensor.from_target(sc.target, agent_id=config.agent)
+        self._bearing_tick = -1  # one bearing per tick, however often State(tick) is re-published
         self.vehicle: Vehicle = make_vehicle(sc.vehicle.model, 0.0, 0.0, max_speed=sc.control.law.max_speed)
         self.tick = 0
         self.hold_reason: str | None = None
@@ -85,6 +96,17 @@ class AgentRun:
             State, key=self.keys["state"], tick=tick, agent=self.cfg.agent, x=x, y=y, vx=vx, vy=vy,
             hold=held, hold_reason=self.hold_reason[:256] if held else None, source=self.vehicle.source,
         ))
+        if self.sensor is not None and tick > self._bearing_tick and self.sensor.due(tick, dt=self.dt):
+            self._bearing_tick = tick
+            try:
+                theta = self.sensor.measure((x, y))
+            except BearingSensorError as exc:  # e.g. the vehicle sits on the target
+                _log.warning("%s: no bearing at tick %d: %s", self.sender, tick, exc)
+                return
+            self._pub.put(self.keys["bearing"], self.stamper.make(
+                Bearing, key=self.keys["bearing"], tick=tick, agent=self.cfg.agent, x=x, y=y,
+                bearing_rad=theta, sigma_rad=self.sensor.sigma_rad,
+            ))
 
     def publish_command(self, tick: int, vx: float, vy: float, *, saturated: bool, gains_tick: int | None) -> None:
         held = self.hold_reason is not None
