@@ -25,7 +25,7 @@ from scenario import Scenario, ScenarioError
 from scenario.law import law_for
 from shapeform.commands.common import fleet_from_args
 from shapeform.commands.scenario_args import add_scenario_args, fail, scenario_from_args
-from shapeform.launcher import PHASE_FLEET, PHASE_ROUTER, ChildSpec, Launcher, LaunchError
+from shapeform.launcher import PHASE_ROUTER, PHASE_SERVICE, ChildSpec, Launcher, LaunchError
 from shapeform.observer import Observer
 from shapeform.progress import Progress
 from shapeform.report import format_metrics
@@ -47,6 +47,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--router", metavar="ENDPOINT", help="router listen endpoint (default: a free loopback port)")
     p.add_argument("--timeout", type=float, help="give up after this many seconds (default 60 + 5 x duration)")
     p.add_argument("--grace", type=float, default=5.0, help="seconds between SIGTERM and SIGKILL (default 5)")
+    p.add_argument("--record", type=Path, metavar="RUN.mcap", help="also run the recorder: every bus sample into this MCAP file")
     p.set_defaults(func=run)
 
 
@@ -116,7 +117,8 @@ def _results(args: argparse.Namespace, scenario: Scenario, observer: Observer, r
              launcher: Launcher) -> dict[str, Any]:
     metrics = observer.metrics(law_for(scenario), integrator=f"distributed-{args.mode or scenario.bus.mode}")
     metrics.update(scenario=scenario.name, scenario_hash=scenario.hash, mode=args.mode or scenario.bus.mode,
-                   run_dir=str(run_dir), children=launcher.exit_codes())
+                   run_dir=str(run_dir), children=launcher.exit_codes(),
+                   recording=None if args.record is None else str(args.record))
     (run_dir / "metrics.json").write_text(json.dumps(metrics, indent=1) + "\n", encoding="utf-8")
     (run_dir / "trajectory.json").write_text(json.dumps(observer.trajectory()) + "\n", encoding="utf-8")
     return metrics
@@ -133,6 +135,10 @@ def run(args: argparse.Namespace) -> int:
     endpoint = args.router or free_endpoint()
     secure = prepare_secure(run_dir, fleet=fleet, n_agents=scenario.n) if args.secure else None
     specs = fleet_specs(scenario, scenario_argv(args), endpoint=endpoint, fleet=fleet, secure=secure)
+    if args.record is not None:
+        specs.append(ChildSpec("recorder", ("record", *scenario_argv(args), "--out", str(args.record), "--connect", endpoint,
+                                            "--fleet", fleet), phase=PHASE_SERVICE, ready=r"^recording ", user="recorder",
+                               env={} if secure is None else secure.child_env("recorder")))
     timeout = args.timeout or 60.0 + 5.0 * scenario.control.duration
     progress = Progress(sys.stderr)
     with progress.signals(), Launcher(run_dir, grace_s=args.grace, before_line=progress.clear) as launcher:
@@ -140,7 +146,7 @@ def run(args: argparse.Namespace) -> int:
             launcher.start_all([s for s in specs if s.phase == PHASE_ROUTER], stop=progress.stop)
             with open_session(_observer_bus(endpoint, secure), retry_s=10.0) as session, \
                     Observer(session, scenario, fleet=fleet) as observer:
-                launcher.start_all([s for s in specs if s.phase >= PHASE_FLEET], stop=progress.stop)
+                launcher.start_all([s for s in specs if s.phase > PHASE_ROUTER], stop=progress.stop)
                 problem = _wait_run(launcher, observer, progress, timeout=timeout)
                 progress.clear()
                 launcher.stop_all(above=PHASE_ROUTER)

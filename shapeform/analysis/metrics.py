@@ -1,0 +1,168 @@
+"""The metrics of a recorded run: the same JSON object as ``simulate`` and ``up``.
+
+The agents' States of tick ``k`` make ``z(k)`` (DESIGN.md §2, tick protocol). The run
+is analysed up to the last tick with every agent's State (for a cut file: the cut); a
+State missing before that is carried forward from the agent's previous one (the initial
+position at tick 0), as the launcher's observer does, and counted in ``missing_states``.
+``formation.simulate.trajectory_from_samples`` and ``formation.metrics.run_metrics`` then
+compute everything (integrator ``"recorded"``). With Estimate messages the target
+figures are added: the last observable estimate (fused when fused), its distance to the
+scenario's target, and the last ``det I``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from formation import FormationLaw
+from formation.metrics import run_metrics
+from formation.simulate import Trajectory, trajectory_from_samples
+from protocols.messages import Estimate
+from scenario.law import law_for
+from shapeform.analysis.errors import AnalysisError
+from shapeform.analysis.recording import Recording
+
+__all__ = ["Analysis", "analyze_run", "last_complete_tick", "samples", "estimate_point", "INTEGRATOR"]
+
+INTEGRATOR = "recorded"
+
+
+@dataclass(frozen=True)
+class Analysis:
+    """A recording with its samples, trajectory and metrics.
+
+    t : (K+1,) s; z : (K+1, n, 2) m; filled : (K+1, n) True where a State was carried forward.
+    """
+
+    recording: Recording
+    law: FormationLaw
+    t: np.ndarray
+    z: np.ndarray
+    filled: np.ndarray
+    trajectory: Trajectory
+    metrics: dict[str, Any]
+
+    @property
+    def ticks(self) -> np.ndarray:
+        return np.arange(len(self.t))
+
+    def gains_scale(self) -> np.ndarray:
+        """(K+1,) Gains.scale of each tick; NaN where no Gains was recorded."""
+        g = self.recording.gains
+        return np.array([g[k].scale if k in g else np.nan for k in range(len(self.t))])
+
+    def estimate_series(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(t, det I, target error)`` of the recorded Estimates up to the last tick (NaN
+        where unobservable, or without a target)."""
+        rec = self.recording
+        target = rec.scenario.target
+        ticks = sorted(k for k in rec.estimates if k < len(self.t))
+        det = np.array([_finite(rec.estimates[k].det_fim) for k in ticks])
+        err = np.array([_error(estimate_point(rec.estimates[k]), target) for k in ticks])
+        return np.array(ticks, dtype=float) * rec.scenario.control.dt, det, err
+
+
+def _finite(value: float | None) -> float:
+    return float(value) if value is not None and math.isfinite(value) else math.nan
+
+
+def _error(point: tuple[float, float] | None, target: Any) -> float:
+    if point is None or target is None:
+        return math.nan
+    return math.hypot(point[0] - target.position[0], point[1] - target.position[1])
+
+
+def estimate_point(est: Estimate) -> tuple[float, float] | None:
+    """The estimate of one Estimate message: fused when fused, else the tick's own; None
+    when unobservable."""
+    if est.fused_x is not None and est.fused_y is not None:
+        return est.fused_x, est.fused_y
+    if est.observable and est.x is not None and est.y is not None:
+        return est.x, est.y
+    return None
+
+
+def last_complete_tick(rec: Recording) -> int:
+    """Highest tick with every agent's State; AnalysisError if there is none."""
+    n = rec.scenario.n
+    per_tick: dict[int, int] = {}
+    for tick, _agent in rec.states:
+        per_tick[tick] = per_tick.get(tick, 0) + 1
+    complete = [k for k, count in per_tick.items() if count == n]
+    if not complete:
+        seen = f"ticks {min(per_tick)}..{max(per_tick)}" if per_tick else "no State at all"
+        raise AnalysisError(
+            f"{rec.run.path}: no tick has the State of all {n} agents of scenario "
+            f"{rec.scenario.name!r} (hash {rec.scenario.hash}); found {seen}; dropped {dict(rec.dropped)}"
+        )
+    return max(complete)
+
+
+def samples(rec: Recording, last: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(t, z, filled)`` of ticks 0..last (see the module docstring)."""
+    n = rec.scenario.n
+    z = np.empty((last + 1, n, 2))
+    filled = np.zeros((last + 1, n), dtype=bool)
+    prev = {a: tuple(rec.scenario.initial[a - 1]) for a in range(1, n + 1)}
+    for k in range(last + 1):
+        for a in range(1, n + 1):
+            state = rec.states.get((k, a))
+            if state is None:
+                filled[k, a - 1] = True
+                point = prev[a]
+            else:
+                point = (state.x, state.y)
+            prev[a] = point
+            z[k, a - 1] = point
+    return np.arange(last + 1) * rec.scenario.control.dt, z, filled
+
+
+def _target_metrics(rec: Recording, last: int) -> dict[str, Any]:
+    ticks = sorted(k for k in rec.estimates if k <= last)
+    if not ticks and rec.scenario.target is None:
+        return {}
+    point = next((p for k in reversed(ticks) if (p := estimate_point(rec.estimates[k])) is not None), None)
+    det = rec.estimates[ticks[-1]].det_fim if ticks else None
+    return {
+        "target_estimate": None if point is None else [float(point[0]), float(point[1])],
+        "target_error": None if point is None or rec.scenario.target is None else _error(point, rec.scenario.target),
+        "fim_det_final": None if det is None else float(det),
+        "estimates": len(ticks),
+    }
+
+
+def _bus_figures(rec: Recording, filled: np.ndarray, last: int) -> dict[str, Any]:
+    close_gaps = rec.run.gaps
+    return {
+        "recorded_ticks": int(np.sum(~filled.any(axis=1))),
+        "missing_states": int(np.sum(filled)),
+        "gaps": {
+            "missing": rec.gaps.missing_total,
+            "gap_events": rec.gaps.gap_events_total,
+            "restarts": rec.gaps.restarts,
+            "missing_at_close": None if close_gaps is None else close_gaps.missing_total,
+        },
+        "truncated": rec.run.truncated,
+        "messages": dict(sorted(rec.by_type.items())),
+        "dropped": dict(sorted(rec.dropped.items())),
+        "states_after_last_tick": sum(1 for k, _ in rec.states if k > last),
+    }
+
+
+def analyze_run(rec: Recording) -> Analysis:
+    """Samples, trajectory and the metrics JSON object of a recording."""
+    scenario = rec.scenario
+    last = last_complete_tick(rec)
+    t, z, filled = samples(rec, last)
+    law = law_for(scenario)
+    traj = trajectory_from_samples(law, t, z, integrator=INTEGRATOR)
+    metrics = run_metrics(traj, law, shape_points=scenario.shape_points)
+    metrics.update(_target_metrics(rec, last))
+    metrics.update(_bus_figures(rec, filled, last))
+    metrics.update(scenario=scenario.name, scenario_hash=scenario.hash, fleet=rec.fleet,
+                   recording=str(rec.run.path))  # fmt: skip
+    return Analysis(rec, law, t, z, filled, traj, metrics)

@@ -1,0 +1,133 @@
+"""A run file read back for analysis: the scenario it ran, and its messages per tick.
+
+The scenario is rebuilt from the stored TOML and the stored command-line overrides
+(metadata ``shapeform.scenario``) and must reproduce the stored hash. Every bus message is
+decoded strictly (``protocols.codec.decode_message``); what cannot be used is counted,
+never raised: ``malformed`` (not a valid message of its key's type), ``foreign_scenario``
+(another scenario hash), ``unknown_agent``, ``unclassified`` (not a shapeform data key).
+Of a (tick, agent) State, or a tick's Gains or Estimate, the one received last counts
+(lockstep agents re-publish a waiting State).
+"""
+
+from __future__ import annotations
+
+import os
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from protocols.codec import decode_message
+from protocols.errors import MessageError
+from protocols.keys import try_parse_key
+from protocols.messages import Estimate, Gains, Message, State
+from recorder.gaps import GapCounter, GapReport
+from recorder.reader import RunFile, read_run
+from recorder.replay import ReplayError, recorded_fleet
+from scenario import Scenario, ScenarioError, parse_scenario
+from shapeform.analysis.errors import AnalysisError
+
+__all__ = ["Recording", "load_recording", "scenario_of"]
+
+
+@dataclass
+class Recording:
+    """The usable content of one run file."""
+
+    run: RunFile
+    scenario: Scenario
+    fleet: str
+    states: dict[tuple[int, int], State] = field(default_factory=dict)  # (tick, agent)
+    gains: dict[int, Gains] = field(default_factory=dict)  # tick
+    estimates: dict[int, Estimate] = field(default_factory=dict)  # tick
+    by_type: Counter[str] = field(default_factory=Counter)  # usable messages per type name
+    dropped: Counter[str] = field(default_factory=Counter)  # reason -> messages
+    gaps: GapReport = field(default_factory=lambda: GapReport(()))
+    state_log_ns: dict[tuple[int, int], int] = field(default_factory=dict)
+
+
+def scenario_of(run: RunFile) -> Scenario:
+    """The scenario of `run`, rebuilt from its stored text and overrides; the stored hash
+    must match. Raises AnalysisError naming what is missing or different."""
+    info = run.scenario
+    if info is None:
+        raise AnalysisError(f"{run.path}: no scenario stored (metadata shapeform.scenario is missing)")
+    if info.toml_text is None:
+        raise AnalysisError(f"{run.path}: the scenario attachment is missing")
+    if not info.attachment_intact:
+        raise AnalysisError(f"{run.path}: the scenario attachment does not match its recorded sha256")
+    try:
+        scenario = parse_scenario(
+            info.toml_text, source=f"{run.path}:scenario.toml", overrides=dict(info.overrides or {})
+        )
+    except ScenarioError as exc:
+        raise AnalysisError(f"{run.path}: the stored scenario does not load: {exc}") from None
+    if info.hash and scenario.hash != info.hash:
+        why = (
+            "the file stores no overrides (it predates them), so the run's command-line "
+            "overrides cannot be recovered"
+            if info.overrides is None
+            else f"overrides {dict(info.overrides)}"
+        )
+        raise AnalysisError(
+            f"{run.path}: the stored scenario rebuilds to hash {scenario.hash}, but the run "
+            f"used {info.hash} ({why})"
+        )
+    return scenario
+
+
+def _fleet(run: RunFile) -> str:
+    try:
+        return recorded_fleet(run)
+    except (ReplayError, ValueError) as exc:
+        raise AnalysisError(str(exc)) from None
+
+
+def _take(rec: Recording, msg: Message, key_agent: int | None, log_ns: int) -> str | None:
+    """Files one decoded message; returns a drop reason, or None when it was kept."""
+    if msg.scenario != rec.scenario.hash:
+        return "foreign_scenario"
+    if isinstance(msg, State):
+        if key_agent != msg.agent or not 1 <= msg.agent <= rec.scenario.n:
+            return "unknown_agent"
+        rec.states[(msg.tick, msg.agent)] = msg
+        rec.state_log_ns[(msg.tick, msg.agent)] = log_ns
+    elif isinstance(msg, Gains):
+        rec.gains[msg.tick] = msg
+    elif isinstance(msg, Estimate):
+        rec.estimates[msg.tick] = msg
+    rec.by_type[type(msg).__name__] += 1
+    return None
+
+
+def collect(rec: Recording) -> Recording:
+    """Reads every bus message of `rec.run` into `rec` (log-time order)."""
+    gaps = GapCounter()
+    derived = {c.topic for c in rec.run.channels if c.derived}
+    for m in rec.run.iter_messages(decode=False):
+        if m.topic in derived:
+            continue
+        info = try_parse_key(m.topic)
+        if info is None or info.fleet != rec.fleet:
+            rec.dropped["unclassified"] += 1
+            continue
+        try:
+            msg = decode_message(info.msg_type, m.data)
+        except MessageError:
+            rec.dropped["malformed"] += 1
+            continue
+        gaps.observe(msg.sender, msg.boot, msg.seq, key=m.topic)
+        reason = _take(rec, msg, info.agent, m.log_time_ns)
+        if reason is not None:
+            rec.dropped[reason] += 1
+    rec.gaps = gaps.report()
+    return rec
+
+
+def load_recording(path: str | os.PathLike[str]) -> Recording:
+    """Reads `path` (whole or cut) into a `Recording`. Raises AnalysisError for a file that
+    is not a shapeform run (or not MCAP at all)."""
+    try:
+        run = read_run(Path(path))
+    except (OSError, ValueError) as exc:
+        raise AnalysisError(f"{path}: cannot read the recording: {exc}") from None
+    return collect(Recording(run=run, scenario=scenario_of(run), fleet=_fleet(run)))

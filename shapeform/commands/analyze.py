@@ -1,0 +1,70 @@
+"""``shapeform analyze RUN.mcap``: the metrics of a recorded run, as ``simulate``/``up`` print
+them, from the scenario stored in the file (DESIGN.md §3); optional figure and CSV.
+
+A cut file (the recorder was killed) is analysed up to the cut; the notice goes to stderr.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from formation import FormationError
+from shapeform.analysis import AnalysisError, analyze_run, load_recording
+from shapeform.commands.scenario_args import fail
+from shapeform.report import format_metrics
+
+__all__ = ["register", "run"]
+
+#: Figures keys `format_metrics` does not show, printed below its table.
+_BUS_ROWS = ("recorded_ticks", "missing_states", "truncated")
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser(
+        "analyze",
+        help="metrics (as simulate/up print them), a figure and CSV of a recorded run",
+        description="Rebuild the scenario stored in RUN.mcap, take the agents' States of each "
+        "tick as z(k) and compute the same metrics as simulate and up.",
+    )
+    p.add_argument("run", metavar="RUN.mcap", type=Path, help="a file written by shapeform record")
+    p.add_argument("--json", action="store_true", help="print one JSON object of metrics")
+    p.add_argument("--plot", type=Path, metavar="OUT.png", help="write the figure of the run (PNG)")
+    p.add_argument("--csv", type=Path, metavar="DIR", help="write the time series as CSV files into DIR")
+    p.set_defaults(func=run)
+
+
+def _table(metrics: dict[str, object]) -> str:
+    lines = [format_metrics(metrics, title=f"analyze {metrics['scenario']} ({metrics['recording']})")]
+    lines += [f"{key.replace('_', ' '):<32} {metrics[key]}" for key in _BUS_ROWS]
+    gaps = metrics["gaps"]
+    lines.append(f"{'sequence gaps, messages':<32} {gaps['missing']}")  # type: ignore[index]
+    if metrics.get("dropped"):
+        lines.append(f"{'dropped':<32} {metrics['dropped']}")
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    if not args.run.is_file():
+        return fail(f"{args.run}: no such recording")
+    try:
+        recording = load_recording(args.run)
+        notice = recording.run.cut_notice()
+        if notice:
+            print(f"analyze: {notice}; analysed up to the cut", file=sys.stderr)
+        analysis = analyze_run(recording)
+    except (AnalysisError, FormationError) as exc:
+        return fail(str(exc))
+    if args.plot is not None:
+        from shapeform.analysis.plots import plot_run  # matplotlib only when asked for
+
+        print(f"analyze: figure {plot_run(analysis, args.plot)}", file=sys.stderr)
+    if args.csv is not None:
+        from shapeform.analysis.export import write_csv
+
+        written = write_csv(analysis, args.csv)
+        print(f"analyze: CSV {', '.join(str(p) for p in written)}", file=sys.stderr)
+    print(json.dumps(analysis.metrics) if args.json else _table(analysis.metrics))
+    return 0
