@@ -233,7 +233,9 @@ def watch_liveliness(
 def alive_senders(session: zenoh.Session, fleet: str, *, timeout: float = 2.0) -> set[str]:
     """Senders whose liveliness token is present now (a liveliness query).
 
-    A token a liveliness subscriber has just reported may take a moment to show here.
+    A token a liveliness subscriber has just reported may take a moment to show here, and
+    under heavy load a query was seen to come back empty (zenoh 1.10.2): for presence,
+    prefer :func:`watch_liveliness`; treat an empty answer as "unknown", retry.
     """
     senders: set[str] = set()
     for reply in session.liveliness().get(alive_wildcard(fleet), timeout=timeout):

@@ -230,13 +230,14 @@ def test_liveliness_tokens_only_for_oneself(bus: Secured) -> None:
     assert extra == []
 
     # a liveliness query is allowed and sees only the legitimate token
-    # (a query may briefly lag the subscriber's notification: poll with a deadline)
+    # (a query may lag the subscriber's notification, or under load come back empty:
+    # poll with a deadline)
     def tokens() -> list[str]:
         replies = watcher.liveliness().get(keys.alive_wildcard(FLEET), timeout=2)
         return sorted(str(r.ok.key_expr) for r in replies if r.ok is not None)
 
-    wait_until(tokens, timeout=10, what="a liveliness query answer")
-    assert tokens() == [keys.alive_key(FLEET, "agent-1")]
+    answer = wait_until(tokens, timeout=10, what="a liveliness query answer")
+    assert answer == [keys.alive_key(FLEET, "agent-1")]
     own.undeclare()
     assert events.get(timeout=10) == ("agent-1", False)
     forged.undeclare()
