@@ -139,3 +139,28 @@ def test_replay_command_refuses_the_recorded_fleet(tmp_path, capsys):
     assert "no such recording" in capsys.readouterr().err
     assert cli.main(["replay", str(path), "--speed", "0"]) == 2
     assert "--speed must be > 0" in capsys.readouterr().err
+
+
+def test_replay_loop_runs_until_sigterm(spawn, zenoh_router, tmp_path):
+    _, endpoint = zenoh_router
+    path = tmp_path / "run.mcap"
+    rows = _write_recording(path)
+    count = [0]
+    enough = threading.Event()
+
+    def on_sample(_sample: zenoh.Sample) -> None:
+        count[0] += 1
+        if count[0] > 2 * len(rows):
+            enough.set()
+
+    with open_session(BusConfig(mode="client", connect=(endpoint,))) as session:
+        sub = session.declare_subscriber("shapeform/looped/**", on_sample)
+        child = spawn(shapeform_cmd("replay", str(path), "--loop", "--speed", "20", "--fleet", "looped",
+                                    "--connect", endpoint, "--wait-subscribers", "5"), timeout=60)  # fmt: skip
+        assert enough.wait(30), (count, child.stdout_lines, child.stderr_lines)
+        assert child.terminate(timeout=20) == 0
+        sub.undeclare()
+    report = child.stdout_lines[1]
+    assert "to fleet looped" in report and "interrupted" in report, child.stdout_lines
+    passes = int(report.split(" pass(es)")[0].rsplit("(", 1)[1])
+    assert passes >= 3
