@@ -16,7 +16,8 @@ from pathlib import Path
 from typing import Any
 
 from formation import FormationError
-from scenario import ScenarioError, load_scenario
+from scenario import Scenario, ScenarioError, load_scenario
+from shapeform.commands.e4_study import E4Case, default_cases, run_study
 from shapeform.commands.scenario_args import fail
 
 __all__ = ["DEFAULT_SCENARIO", "DEFAULT_FAR", "register", "run", "format_table"]
@@ -60,6 +61,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--samples", type=_positive_int, default=2001, help="samples per run (default 2001)")
     p.add_argument("--max-doublings", dest="max_doublings", type=int, default=6,
                    help="times the horizon may double until a run settles (default 6)")
+    p.add_argument("--cases", metavar="SLUGS",
+                   help="comma-separated subset of unit-free, paper-free, unit-sat<v>, paper-sat<v> "
+                        "(<v> the scenario's max_speed; default: all four)")
     p.add_argument("--json", action="store_true", help="print the summary JSON instead of the table")
     p.set_defaults(func=run)
 
@@ -94,10 +98,21 @@ def format_table(summary: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def _cases(scenario: Scenario, text: str | None) -> list[E4Case] | None:
+    """The cases named by ``--cases`` (None: all); ValueError naming the known slugs."""
+    if text is None:
+        return None
+    known = {case.slug: case for case in default_cases(scenario)}
+    wanted = [part.strip() for part in text.split(",") if part.strip()]
+    unknown = [slug for slug in wanted if slug not in known]
+    if unknown or not wanted:
+        raise ValueError(f"--cases: unknown case(s) {unknown or [text]}; known: {', '.join(known)}")
+    return [known[slug] for slug in wanted]
+
+
 def run(args: argparse.Namespace) -> int:
     """Run the study, write figures and summary.json; 0 on success, 2 on a bad scenario."""
     from shapeform.commands.e4_plots import write_figures
-    from shapeform.commands.e4_study import run_study
 
     try:
         scenario = load_scenario(args.scenario)
@@ -106,8 +121,8 @@ def run(args: argparse.Namespace) -> int:
             return fail(f"{args.scenario} has no [target]; give --near X,Y")
         if args.duration <= 0 or not math.isfinite(args.duration):
             return fail(f"--duration must be a positive number of seconds, found {args.duration}")
-        study = run_study(scenario, {"near": tuple(near), "far": args.far}, duration=args.duration,
-                          samples=args.samples, max_doublings=max(0, args.max_doublings))
+        study = run_study(scenario, {"near": tuple(near), "far": args.far}, cases=_cases(scenario, args.cases),
+                          duration=args.duration, samples=args.samples, max_doublings=max(0, args.max_doublings))
     except (ScenarioError, FormationError, ValueError) as exc:
         return fail(str(exc))
     summary = study.summary()

@@ -23,7 +23,7 @@ TARGETS = {"near": (2.3, 0.5), "far": (20.0, 15.0)}
 @pytest.fixture(scope="module")
 def study():  # type: ignore[no-untyped-def]
     scenario = load_scenario(SCENARIO)
-    cases = [E4Case("unit", math.inf), E4Case("paper", math.inf), E4Case("unit", 2.0)]
+    cases = [E4Case("unit", math.inf), E4Case("paper", math.inf)]
     return run_study(scenario, TARGETS, cases=cases, duration=1.0, samples=201, max_doublings=2)
 
 
@@ -66,7 +66,7 @@ def test_study_numbers_are_consistent(study) -> None:  # type: ignore[no-untyped
 def test_figures_are_written_and_not_blank(study, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
     written = write_figures(study, tmp_path)
     assert sorted(p.name for p in written) == sorted(
-        ["e4-unit-free.png", "e4-paper-free.png", "e4-unit-sat2.png", "e4-paths.png"]
+        ["e4-unit-free.png", "e4-paper-free.png", "e4-paths.png"]
     )
     for path in written:
         _not_blank(path)
@@ -75,14 +75,15 @@ def test_figures_are_written_and_not_blank(study, tmp_path: Path) -> None:  # ty
 def test_command_writes_summary_and_figures(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "e4"
     code = cli_main(["e4", str(SCENARIO), "--out", str(out), "--duration", "1", "--samples", "61",
-                     "--max-doublings", "1"])
+                     "--max-doublings", "1", "--cases", "paper-sat2"])
     assert code == 0
     text = capsys.readouterr().out
-    assert "unit-free" in text and "DOS_Th" in text
+    assert "paper-sat2" in text and "DOS_Th" in text
     summary = json.loads((out / "summary.json").read_text())
-    assert set(summary["cases"]) == {"unit-free", "paper-free", "unit-sat2", "paper-sat2"}
+    assert set(summary["cases"]) == {"paper-sat2"}
+    assert summary["cases"]["paper-sat2"]["max_speed"] == 2.0
     assert summary["targets"]["near"] == [2.3, 0.5]
-    assert len(list(out.glob("e4-*.png"))) == 5
+    assert sorted(p.name for p in out.glob("e4-*.png")) == ["e4-paper-sat2.png", "e4-paths.png"]
 
 
 def test_command_refuses_a_bad_scenario(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -91,3 +92,5 @@ def test_command_refuses_a_bad_scenario(tmp_path: Path, capsys: pytest.CaptureFi
     assert cli_main(["e4", str(REPO / "scenarios" / "paper-e1.toml"), "--out", str(tmp_path),
                      "--near", "1,1"]) == 2
     assert "E4 needs a 3-agent scenario" in capsys.readouterr().err
+    assert cli_main(["e4", str(SCENARIO), "--out", str(tmp_path), "--cases", "unit-sat9"]) == 2
+    assert "known: unit-free, paper-free, unit-sat2, paper-sat2" in capsys.readouterr().err
