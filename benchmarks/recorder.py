@@ -4,11 +4,14 @@ A producer process publishes real ``protocols`` State messages (about 300 bytes 
 at 1k, 10k and 50k msg/s for a few seconds each; a receiver thread in this process hands
 every message to `Recorder.on_sample` one by one, as the Zenoh callback will, and the
 recorder writes the MCAP file. Zero loss: every message sent is in the file, nothing was
-dropped, no sequence gap. The message source is pluggable (`Source`): a local pipe for
-now, the Zenoh bus when the glue exists. Goal: zero loss at 50k msg/s.
+dropped, no sequence gap. The message source is pluggable (`Source`): ``pipe`` (a local
+pipe: the recorder alone) and ``zenoh`` (``benchmarks/recorder_zenoh.py``: a Python
+router process, the producer publishing on the bus, the record path's Zenoh subscriber
+in this process, and a raw counting subscriber in another process alongside as the
+baseline of what Zenoh itself delivers). Goal: zero loss at 50k msg/s.
 
 Usage: ``.venv/bin/python benchmarks/recorder.py [--rates 1000,10000,50000]
-[--seconds 3] [--agents 10] [--json]``.
+[--seconds 3] [--agents 10] [--sources pipe,zenoh] [--json]``.
 """
 
 from __future__ import annotations
@@ -35,7 +38,10 @@ from protocols import codec, keys, messages  # noqa: E402
 from recorder import Recorder, RunWriter, read_run  # noqa: E402
 from recorder.glue import classify, header  # noqa: E402
 
-__all__ = ["RATES", "GOAL_RATE", "Source", "PipeSource", "measure", "main"]
+sys.path.append(str(_HERE))  # the sibling module, now that `recorder` is imported
+from recorder_zenoh import ZenohSource  # noqa: E402
+
+__all__ = ["RATES", "GOAL_RATE", "Source", "PipeSource", "ZenohSource", "measure", "main"]
 
 RATES = (1_000, 10_000, 50_000)
 GOAL_RATE = 50_000
@@ -58,6 +64,7 @@ class SourceReport:
     sent: int  # messages the producer published
     delivered: int  # messages handed to the recorder
     producer_s: float  # producer's sending time
+    baseline: int | None = None  # messages a raw subscriber counted alongside (zenoh)
 
 
 class Source(Protocol):
@@ -149,6 +156,9 @@ class Result:
     file_bytes: int
     zero_loss: bool  # every message sent is in the file; no drop, no gap
     sustained: bool  # zero loss, rate reached, backlog under SUSTAINED_BACKLOG_S
+    source: str = "pipe"
+    baseline_delivered: int | None = None  # raw Zenoh subscriber's count (zenoh source)
+    baseline_rate: float | None = None  # the same per second of producer time
 
 
 def measure(source: Source, rate: int, *, seconds: float, agents: int, workdir: Path) -> Result:
@@ -167,6 +177,7 @@ def measure(source: Source, rate: int, *, seconds: float, agents: int, workdir: 
     dropped = stats.dropped_queue_full + stats.dropped_after_close
     lossless = report.sent == report.delivered == stats.written == in_file and dropped == 0
     achieved = report.delivered / report.producer_s if report.producer_s > 0 else 0.0
+    baseline = getattr(report, "baseline", None)
     zero_loss = lossless and stats.gaps_missing == 0
     sustained = (
         zero_loss
@@ -189,14 +200,18 @@ def measure(source: Source, rate: int, *, seconds: float, agents: int, workdir: 
         file_bytes=path.stat().st_size,
         zero_loss=zero_loss,
         sustained=sustained,
+        source=source.name,
+        baseline_delivered=baseline,
+        baseline_rate=None if baseline is None or report.producer_s <= 0 else baseline / report.producer_s,
     )
 
 
 def _table(results: list[Result]) -> str:
-    cols = ("rate", "sent", "in file", "dropped", "gaps", "achieved/s", "q peak", "drain s")
+    cols = ("source", "rate", "sent", "in file", "dropped", "gaps", "achieved/s", "raw sub/s", "q peak", "drain s")
     rows = [" ".join(f"{c:>10}" for c in cols) + "  cpu s     MB  zero loss  sustained"]
     for r in results:
-        cells = (r.rate, r.sent, r.in_file, r.dropped, r.gaps_missing, round(r.achieved_rate))
+        raw = "-" if r.baseline_rate is None else f"{round(r.baseline_rate)} ({r.baseline_delivered})"
+        cells = (r.source, r.rate, r.sent, r.in_file, r.dropped, r.gaps_missing, round(r.achieved_rate), raw)
         rows.append(
             " ".join(f"{c:>10}" for c in cells)
             + f" {r.queue_peak:>10} {r.drain_s:>10.3f}  {r.recorder_cpu_s:>5.2f} {r.file_bytes / 1e6:>6.2f}"
@@ -209,14 +224,24 @@ def _summary(results: list[Result], source: str) -> dict[str, Any]:
     best = max((r.rate for r in results if r.zero_loss), default=0)
     sustained = max((r.rate for r in results if r.sustained), default=0)
     return {
-        "benchmark": "recorder",
         "source": source,
         "goal_rate": GOAL_RATE,
         "max_zero_loss_rate": best,
         "max_sustained_rate": sustained,
         "goal_met": sustained >= GOAL_RATE,
-        "results": [asdict(r) for r in results],
     }
+
+
+def _run_source(name: str, rates: list[int], args: argparse.Namespace, workdir: Path) -> list[Result]:
+    def run_all(source: Source) -> list[Result]:
+        return [measure(source, r, seconds=args.seconds, agents=args.agents, workdir=workdir) for r in rates]
+
+    if name == "pipe":
+        return run_all(PipeSource())
+    if name == "zenoh":
+        with ZenohSource(fleet=FLEET, scenario_hash=SCENARIO_HASH) as source:
+            return run_all(source)
+    raise SystemExit(f"--sources: unknown source {name!r}; expected pipe or zenoh")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -224,25 +249,28 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--rates", default=",".join(map(str, RATES)), help="msg/s, comma-separated")
     parser.add_argument("--seconds", type=float, default=3.0, help="duration of each rate")
     parser.add_argument("--agents", type=int, default=10, help="senders (one key each)")
+    parser.add_argument("--sources", default="pipe,zenoh", help="pipe and/or zenoh, comma-separated")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args(argv)
     rates = [int(r) for r in args.rates.split(",") if r]
-    source = PipeSource()
+    results: list[Result] = []
+    summaries = []
     with tempfile.TemporaryDirectory(prefix="shapeform-bench-") as tmp:
-        results = [
-            measure(source, rate, seconds=args.seconds, agents=args.agents, workdir=Path(tmp))
-            for rate in rates
-        ]
-    summary = _summary(results, source.name)
+        for name in (s for s in args.sources.split(",") if s):
+            found = _run_source(name, rates, args, Path(tmp))
+            results += found
+            summaries.append(_summary(found, name))
     if args.json:
-        print(json.dumps(summary, indent=2))
+        print(json.dumps({"benchmark": "recorder", "sources": summaries,
+                          "results": [asdict(r) for r in results]}, indent=2))  # fmt: skip
         return 0
     print(_table(results))
-    verdict = "met" if summary["goal_met"] else "NOT met"
-    print(
-        f"highest rate with zero loss: {summary['max_zero_loss_rate']} msg/s; sustained (no "
-        f"backlog): {summary['max_sustained_rate']} msg/s; goal {GOAL_RATE} msg/s {verdict}"
-    )
+    for summary in summaries:
+        verdict = "met" if summary["goal_met"] else "NOT met"
+        print(
+            f"{summary['source']}: highest rate with zero loss: {summary['max_zero_loss_rate']} msg/s; "
+            f"sustained (no backlog): {summary['max_sustained_rate']} msg/s; goal {GOAL_RATE} msg/s {verdict}"
+        )
     return 0
 
 
