@@ -2,8 +2,8 @@
 
 Router, localizer, coordinator and agents are separate processes on loopback. Checked:
 one Estimate per tick 0..ticks with all three bearings, the sensor geometry equal to the
-in-process Euler run (DOS to equilateral per tick), and the fused estimate consistent
-with its covariance at the true target.
+in-process Euler run (DOS to equilateral per tick), the fused estimate consistent
+with its covariance at the true target, and the target metrics equal to the reference's.
 """
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ from scipy.stats import chi2
 
 from formation.localization import dos_equilateral
 from formation.simulate import simulate_euler
+from localizer.metrics import reference_target_metrics, target_metrics
 from protocols.bus import BusConfig, Receiver, open_session, subscribe
 from protocols.codec import Inbox
 from protocols.keys import estimate_key
@@ -64,3 +65,6 @@ def test_fleet_bearings_reach_the_localizer(spawn: Callable[..., Child], zenoh_r
     d2 = float(err @ np.linalg.solve(np.reshape(final.fused_cov, (2, 2)), err))
     assert d2 < chi2.ppf(0.999, 2), (err, final.fused_cov)
     assert np.linalg.norm(err) < 0.02
+    # Lockstep equals Euler and the sensors are seeded per agent: the in-process reference
+    # produces the very same bearings, so the same target metrics, to the last bit.
+    assert target_metrics(final, scenario.target.position) == reference_target_metrics(scenario, euler.z)
