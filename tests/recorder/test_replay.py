@@ -164,3 +164,14 @@ def test_replay_loop_runs_until_sigterm(spawn, zenoh_router, tmp_path):
     assert "to fleet looped" in report and "interrupted" in report, child.stdout_lines
     passes = int(report.split(" pass(es)")[0].rsplit("(", 1)[1])
     assert passes >= 3
+
+
+def test_replay_command_on_a_cut_file_prints_the_notice(zenoh_router, tmp_path, capsys):
+    _, endpoint = zenoh_router
+    path = tmp_path / "cut.mcap"
+    _write_recording(path, cut=True)
+    argv = ["replay", str(path), "--speed", "50", "--wait-subscribers", "0", "--connect", endpoint]
+    assert cli.main(argv) == 0
+    captured = capsys.readouterr()
+    assert "replay: " in captured.err and "was cut" in captured.err
+    assert f"replayed {len(OFFSETS)} messages on 3 channels" in captured.out
