@@ -5,6 +5,9 @@ Modules, one job each: `writer` (RunWriter over mcap's Writer), `core` (Recorder
 and writer thread), `gaps` (per-sender sequence gaps), `positions`, `foxglove` and
 `foxglove_schemas` (the Foxglove views), `reader` and `salvage` (reading whole and cut
 files), `shutdown` (SIGINT/SIGTERM to a stop flag), `names` (names stored in the file).
+On the bus (these import ``protocols`` and ``zenoh``; the modules above do not): `glue`
+(classify and header from the wire contract), `process` (``shapeform record``) and
+`replay` (``shapeform replay``).
 """
 
 from recorder.core import Recorder, RecorderStats
