@@ -3,7 +3,8 @@
 A run is a list of :class:`ChildSpec`; the launcher starts them in ``phase`` order (the
 router first, then services such as a recorder, then the coordinator and agents), waits
 for each spec's ``ready`` line, prefixes and merges every child's output (stdout and stderr)
-onto one stream and into ``RUN_DIR/logs/<name>.log``, and stops them by PID: SIGTERM, then
+onto one stream and into ``RUN_DIR/logs/<name>.log`` and ``RUN_DIR/up.log`` (with
+wall-clock times), and stops them by PID: SIGTERM, then
 SIGKILL after a grace period, in reverse phase order. Adding a process is one spec, e.g.::
 
     specs.append(ChildSpec("localizer", ("localizer", scenario_path, *common), phase=PHASE_SERVICE))
@@ -23,6 +24,7 @@ import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from datetime import datetime
 from pathlib import Path
 from typing import TextIO
 
@@ -136,10 +138,11 @@ class Launcher:
             f = self._files.get(name)
             if f is None:
                 f = self._files[name] = open(self.log_dir / f"{name}.log", "a", encoding="utf-8")  # noqa: SIM115
-            f.write(line + "\n")
+            stamp = datetime.now().strftime("%H:%M:%S.%f")[:-3]
+            f.write(f"{stamp} {line}\n")
             f.flush()
             text = f"[{name}] {line}"
-            self._merged.write(text + "\n")
+            self._merged.write(f"{stamp} {text}\n")
             self._merged.flush()
             if self.before_line is not None:
                 self.before_line()

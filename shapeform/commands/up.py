@@ -150,10 +150,10 @@ def run(args: argparse.Namespace) -> int:
                 problem = _wait_run(launcher, observer, progress, timeout=timeout)
                 progress.clear()
                 launcher.stop_all(above=PHASE_ROUTER)
-                metrics = _results(args, scenario, observer, run_dir, launcher)
         except (LaunchError, ProtocolError) as exc:
             progress.clear()
             return fail(str(exc))
+    metrics = _results(args, scenario, observer, run_dir, launcher)
     if problem:
         print(f"shapeform up: {problem} (logs in {run_dir})", file=sys.stderr)
     print(json.dumps(metrics) if args.json else format_metrics(metrics, title=f"up {scenario.name} ({metrics['mode']})"))

@@ -1,0 +1,197 @@
+"""Time the distributed runtime on a real router (processes on localhost).
+
+* Lockstep tick rate (no sleeping anywhere: every wait ends on a message) for n = 4, 10, 20
+  agent processes on generated Henneberg scenarios. Goal: n = 4 at >= 500 ticks/s.
+* Realtime latency at 50 Hz with n = 10: from the State(k) an agent publishes (its header
+  ``t_ns``) to the receipt of that agent's Command(k) by this benchmark's subscriber;
+  p50 and p99. Goal: p99 <= 5 ms.
+
+Usage: ``.venv/bin/python benchmarks/runtime.py [--ticks N] [--seconds S] [--json]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import msgspec
+import numpy as np
+import zenoh
+
+from formation import henneberg_graph
+from protocols.bus import BusConfig, open_session
+
+__all__ = ["GOAL_TICKS_PER_S_N4", "GOAL_P99_MS", "write_scenario", "lockstep_rate", "realtime_latency", "main"]
+
+GOAL_TICKS_PER_S_N4 = 500.0
+GOAL_P99_MS = 5.0
+SIZES = (4, 10, 20)
+LATENCY_AGENTS = 10
+RATE_HZ = 50
+SEED = 2024
+WARMUP_TICKS = 20
+
+
+def write_scenario(directory: Path, n: int, *, duration: float, mode: str, seed: int = SEED) -> Path:
+    """A Henneberg scenario: shape = random points in a 4 m square, initial = shape + noise."""
+    rng = np.random.default_rng(seed + n)
+    edges = henneberg_graph(n, rng)
+    shape = rng.uniform(-2.0, 2.0, (n, 2))
+    initial = shape * 1.3 + rng.normal(0.0, 0.4, (n, 2))
+    path = directory / f"bench-{mode}-{n}.toml"
+    path.write_text(
+        f'name = "bench-{mode}-{n}"\n[formation]\nagents = {n}\n'
+        f"edges = {[[a + 1, b + 1] for a, b in edges]}\n"
+        f"shape_points = {shape.tolist()}\ninitial = {initial.tolist()}\n"
+        f'[control]\nscale = "varying"\nrate_hz = {RATE_HZ}\nmax_speed = 50.0\nduration = {duration}\n'
+        f'[bus]\nmode = "{mode}"\n',
+        encoding="utf-8",
+    )
+    return path
+
+
+def _free_endpoint() -> str:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{sock.getsockname()[1]}"
+
+
+def _start(procs: list[subprocess.Popen[bytes]], scenario: Path, endpoint: str, n: int) -> None:
+    cmd = [sys.executable, "-m", "shapeform"]
+    quiet: dict[str, Any] = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL}
+    bus = ["--connect", endpoint]
+    procs.append(subprocess.Popen([*cmd, "coordinator", str(scenario), *bus], **quiet))
+    for i in range(1, n + 1):
+        procs.append(subprocess.Popen([*cmd, "agent", str(scenario), "--id", str(i), *bus], **quiet))
+
+
+class _Header(msgspec.Struct):
+    tick: int
+    t_ns: int
+
+
+_HEADER = msgspec.json.Decoder(_Header)
+
+
+@contextmanager
+def _router(procs: list[subprocess.Popen[bytes]]) -> Iterator[str]:
+    endpoint = _free_endpoint()
+    router = subprocess.Popen([sys.executable, "-m", "shapeform", "router", "--listen", endpoint],
+                              stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
+    procs.append(router)
+    if router.stdout is None or not router.stdout.readline().startswith(b"router listening"):
+        raise RuntimeError("the router did not come up")
+    yield endpoint
+
+
+@contextmanager
+def _processes() -> Iterator[list[subprocess.Popen[bytes]]]:
+    procs: list[subprocess.Popen[bytes]] = []
+    try:
+        yield procs
+    finally:
+        for p in reversed(procs):
+            if p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+        deadline = time.monotonic() + 5
+        for p in procs:
+            try:
+                p.wait(timeout=max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                p.send_signal(signal.SIGKILL)
+                p.wait()
+
+
+def lockstep_rate(directory: Path, n: int, *, ticks: int) -> dict[str, Any]:
+    """Ticks per second of a lockstep run of ``ticks`` ticks, from the Gains' send times."""
+    scenario = write_scenario(directory, n, duration=ticks / RATE_HZ, mode="lockstep")
+    sent: dict[int, int] = {}
+    done = threading.Event()
+
+    def on_gains(sample: zenoh.Sample) -> None:
+        head = _HEADER.decode(sample.payload.to_bytes())
+        sent.setdefault(head.tick, head.t_ns)
+        if head.tick >= ticks - 1:
+            done.set()
+
+    with _processes() as procs, _router(procs) as endpoint, \
+            open_session(BusConfig(mode="client", connect=(endpoint,))) as session:
+        session.declare_subscriber(f"shapeform/bench-lockstep-{n}/coordinator/gains", on_gains)
+        _start(procs, scenario, endpoint, n)
+        if not done.wait(60 + ticks / 20):
+            raise RuntimeError(f"n={n}: lockstep run did not finish ({len(sent)} ticks seen)")
+    first, last = WARMUP_TICKS, ticks - 1
+    seconds = (sent[last] - sent[first]) / 1e9
+    return {"agents": n, "ticks": last - first, "seconds": seconds, "ticks_per_s": (last - first) / seconds}
+
+
+def realtime_latency(directory: Path, n: int, *, seconds: float) -> dict[str, Any]:
+    """p50/p99 of State(k) publish -> Command(k) receipt, per agent and tick, at 50 Hz."""
+    scenario = write_scenario(directory, n, duration=seconds, mode="realtime")
+    published: dict[tuple[int, int], int] = {}
+    received: dict[tuple[int, int], int] = {}
+    lock = threading.Lock()
+
+    def on_sample(sample: zenoh.Sample) -> None:
+        now = time.time_ns()
+        key = str(sample.key_expr).split("/")
+        head = _HEADER.decode(sample.payload.to_bytes())
+        with lock:
+            if key[-1] == "state":
+                published.setdefault((int(key[-2]), head.tick), head.t_ns)
+            else:
+                received.setdefault((int(key[-2]), head.tick), now)
+
+    name = f"bench-realtime-{n}"
+    with _processes() as procs, _router(procs) as endpoint, \
+            open_session(BusConfig(mode="client", connect=(endpoint,))) as session:
+        session.declare_subscriber(f"shapeform/{name}/agent/*/state", on_sample)
+        session.declare_subscriber(f"shapeform/{name}/agent/*/cmd", on_sample)
+        _start(procs, scenario, endpoint, n)
+        procs[1].wait(timeout=seconds + 90)  # the coordinator ends with the run
+    with lock:
+        lat = [(received[k] - published[k]) / 1e6 for k in received if k in published and k[1] >= WARMUP_TICKS]
+    if not lat:
+        raise RuntimeError(f"n={n}: no State/Command pairs observed")
+    arr = np.array(lat)
+    return {"agents": n, "rate_hz": RATE_HZ, "samples": int(arr.size), "p50_ms": float(np.percentile(arr, 50)),
+            "p99_ms": float(np.percentile(arr, 99)), "max_ms": float(arr.max())}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--ticks", type=int, default=1000, help="lockstep ticks per size (default 1000)")
+    parser.add_argument("--seconds", type=float, default=10.0, help="realtime run length (default 10 s)")
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args(argv)
+    with tempfile.TemporaryDirectory() as tmp:
+        rates = [lockstep_rate(Path(tmp), n, ticks=args.ticks) for n in SIZES]
+        latency = realtime_latency(Path(tmp), LATENCY_AGENTS, seconds=args.seconds)
+    result = {"lockstep": rates, "realtime": latency,
+              "goals": {"lockstep_n4_ticks_per_s": GOAL_TICKS_PER_S_N4, "realtime_p99_ms": GOAL_P99_MS}}
+    if args.json:
+        print(json.dumps(result))
+        return 0
+    print("lockstep tick rate (no sleeping)")
+    for r in rates:
+        print(f"  n = {r['agents']:>2}: {r['ticks_per_s']:8.1f} ticks/s ({r['ticks']} ticks in {r['seconds']:.2f} s)")
+    print(f"realtime latency State -> Command, {latency['agents']} agents at {latency['rate_hz']} Hz "
+          f"({latency['samples']} samples)")
+    print(f"  p50 {latency['p50_ms']:.2f} ms, p99 {latency['p99_ms']:.2f} ms, max {latency['max_ms']:.2f} ms")
+    print(f"goals: n=4 >= {GOAL_TICKS_PER_S_N4:.0f} ticks/s; p99 <= {GOAL_P99_MS:.0f} ms")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,76 @@
+"""The launcher: child specs, identical scenario arguments, start/ready/stop by PID."""
+
+from __future__ import annotations
+
+import argparse
+import stat
+from pathlib import Path
+
+import pytest
+
+from scenario import load_scenario
+from shapeform.commands.scenario_args import overrides_from_args
+from shapeform.commands.up import fleet_specs, register, scenario_argv
+from shapeform.launcher import PHASE_FLEET, PHASE_ROUTER, ChildSpec, Launcher, LaunchError
+from shapeform.secure import LAUNCHER_USER, prepare_secure, runtime_acl
+from tests.helpers import free_port
+from tests.runtime.fleet import SCENARIOS, overrides_of
+
+E1 = SCENARIOS / "paper-e1.toml"
+
+
+def up_args(*argv: str) -> argparse.Namespace:
+    parser = argparse.ArgumentParser()
+    register(parser.add_subparsers())
+    return parser.parse_args(["up", str(E1), *argv])
+
+
+def test_children_get_the_same_scenario_hash_as_the_launcher() -> None:
+    args = up_args("--duration", "4", "--scale", "final=0.3", "--mode", "realtime", "--gain", "0.5")
+    mine = load_scenario(E1, overrides=overrides_from_args(args))
+    passed = scenario_argv(args)
+    theirs = load_scenario(passed[0], overrides=overrides_of(passed[1:]))
+    assert theirs.hash == mine.hash
+
+
+def test_fleet_specs_one_per_process_and_no_password_on_argv(tmp_path: Path) -> None:
+    sc = load_scenario(E1)
+    sec = prepare_secure(tmp_path, fleet="f", n_agents=sc.n)
+    specs = fleet_specs(sc, (str(E1),), endpoint="tcp/127.0.0.1:7447", fleet="f", secure=sec)
+    assert [s.name for s in specs] == ["router", "coordinator", "agent-1", "agent-2", "agent-3", "agent-4"]
+    assert specs[0].phase == PHASE_ROUTER and all(s.phase == PHASE_FLEET and s.finishes for s in specs[1:])
+    passwords = (tmp_path / "credentials").read_text()
+    for spec in specs:
+        assert not any(line.split(":", 1)[1] in " ".join(spec.args) for line in passwords.splitlines())
+    assert specs[2].env == {"SHAPEFORM_ZENOH_USER": "agent-1",
+                            "SHAPEFORM_ZENOH_PASSWORD_FILE": str(tmp_path / "secrets" / "agent-1")}
+    assert stat.S_IMODE((tmp_path / "secrets" / "agent-1").stat().st_mode) == 0o600
+    users = {u for s in runtime_acl("f", 4)["subjects"] for u in s["usernames"]}
+    assert LAUNCHER_USER in users and "agent-4" in users
+
+
+def test_launcher_starts_waits_merges_logs_and_stops(tmp_path: Path) -> None:
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    out = tmp_path / "merged.txt"
+    with out.open("w") as stream, Launcher(tmp_path, out=stream, grace_s=5.0) as launcher:
+        launcher.start_all([ChildSpec("router", ("router", "--listen", endpoint), phase=PHASE_ROUTER,
+                                      ready=r"^router listening on ")])
+        bad = launcher.start(ChildSpec("agent-1", ("agent", str(tmp_path / "missing.toml"), "--id", "1"),
+                                       finishes=True))
+        bad.proc.wait(timeout=60)
+        assert launcher.failed() == [("agent-1", 2)]
+        assert launcher.finishers_done()
+        launcher.stop_all()
+        assert launcher.exit_codes()["router"] == 0  # stopped by SIGTERM, cleanly
+        assert launcher.failed() == [("agent-1", 2)]
+    merged = out.read_text()
+    assert f"[router] router listening on {endpoint}" in merged
+    assert "[agent-1] shapeform: error:" in merged
+    assert "router listening on" in (tmp_path / "logs" / "router.log").read_text()
+
+
+def test_launcher_reports_a_child_that_dies_before_ready(tmp_path: Path) -> None:
+    with Launcher(tmp_path, out=(tmp_path / "o.txt").open("w")) as launcher, \
+            pytest.raises(LaunchError, match=r"router exited with code \d+ before it was ready"):
+        launcher.start_all([ChildSpec("router", ("router", "--listen", "nonsense"), phase=PHASE_ROUTER,
+                                      ready=r"^router listening on ")])
