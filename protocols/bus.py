@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import logging
 import queue
+import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -216,14 +217,23 @@ def watch_liveliness(
 ) -> zenoh.Subscriber[None]:
     """Call ``on_change(sender, alive)`` as tokens appear (True) and vanish (False).
 
-    With ``history`` the tokens already present are reported first. ``on_change`` runs in
-    zenoh's thread; its exceptions are logged, never raised.
+    With ``history`` the tokens already present are reported first. Only transitions are
+    reported: zenoh 1.10.2 may deliver a token twice when it is declared while the
+    subscriber's history query runs (seen on a real router), and repeats are dropped here.
+    ``on_change`` runs in zenoh's thread; its exceptions are logged, never raised.
     """
+    alive: set[str] = set()
+    lock = threading.RLock()
 
     def callback(sample: zenoh.Sample) -> None:
         try:
             _, sender = parse_alive_key(str(sample.key_expr))
-            on_change(sender, sample.kind == zenoh.SampleKind.PUT)
+            present = sample.kind == zenoh.SampleKind.PUT
+            with lock:
+                if (sender in alive) == present:
+                    return
+                (alive.add if present else alive.discard)(sender)
+                on_change(sender, present)
         except Exception as exc:  # never raise into zenoh
             _log.warning("liveliness callback on %s failed: %r", sample.key_expr, exc)
 

@@ -6,7 +6,8 @@ as its sender name (``agent-<i>``, ``coordinator``, ``localizer``, ``bridge``,
 ``recorder``) and may:
 
 * everyone: declare subscribers and liveliness subscribers and run liveliness queries
-  on ``shapeform/<fleet>/**``, and receive puts, deletes, tokens and replies from there;
+  on ``shapeform/<fleet>/**``, and receive from there puts, deletes, tokens, replies and
+  the declarations of subscribers and queryables (so declared publishers match);
 * declare its own liveliness token ``shapeform/<fleet>/alive/<user>``;
 * ``agent-<i>``: put on its own ``agent/<i>/state|cmd|bearing|status`` (not ``vehicle``,
   which is the bridge's);
@@ -26,7 +27,7 @@ from __future__ import annotations
 import os
 import re
 import secrets
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -43,6 +44,7 @@ from protocols.keys import (
 
 __all__ = [
     "ACL_MESSAGES",
+    "RECEIVE_MESSAGES",
     "usernames",
     "generate_credentials",
     "write_credentials",
@@ -63,6 +65,17 @@ ACL_MESSAGES = (
     "declare_liveliness_subscriber",
     "liveliness_query",
 )
+#: What every user may receive from the router (egress). The declarations matter: without
+#: them a publisher declared before its subscribers never learns of them and zenoh 1.10.2
+#: drops its puts at the sender (checked on a real router).
+RECEIVE_MESSAGES = [
+    "put",
+    "delete",
+    "liveliness_token",
+    "reply",
+    "declare_subscriber",
+    "declare_queryable",
+]
 _USER = re.compile(r"^[A-Za-z0-9._-]{1,64}$")
 
 
@@ -173,8 +186,12 @@ def _publish_keys(user: str, base: str) -> list[str]:
     return []  # recorder: read only
 
 
-def acl_config(fleet: str, n_agents: int) -> dict[str, Any]:
-    """The router's ``access_control`` section for a fleet of ``n_agents`` (default deny)."""
+def acl_config(fleet: str, n_agents: int, *, readers: Sequence[str] = ()) -> dict[str, Any]:
+    """The router's ``access_control`` section for a fleet of ``n_agents`` (default deny).
+
+    ``readers``: extra read-only users (e.g. a launcher's observer), with the recorder's
+    rights minus a liveliness token.
+    """
     base = f"{PREFIX}/{validate_fleet(fleet)}"
     everything = [f"{base}/**"]
     rules = [
@@ -184,7 +201,7 @@ def acl_config(fleet: str, n_agents: int) -> dict[str, Any]:
             ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"],
             everything,
         ),
-        _rule("receive", "egress", ["put", "delete", "liveliness_token", "reply"], everything),
+        _rule("receive", "egress", RECEIVE_MESSAGES, everything),
         _rule("snapshot-query", "ingress", ["query"], [snapshot_key(fleet)]),
         _rule("snapshot-serve", "ingress", ["declare_queryable", "reply"], [snapshot_key(fleet)]),
         _rule("snapshot-queried", "egress", ["query"], [snapshot_key(fleet)]),
@@ -205,6 +222,18 @@ def acl_config(fleet: str, n_agents: int) -> dict[str, Any]:
             {
                 "id": f"policy-{user}",
                 "rules": ["subscribe", "receive", "snapshot-query", *own],
+                "subjects": [f"user-{user}"],
+            }
+        )
+    for user in readers:
+        _check_entry(user, "-")
+        if user in usernames(n_agents):
+            raise CredentialsError(f"reader {user!r} is already a user of the fleet")
+        subjects.append({"id": f"user-{user}", "usernames": [user]})
+        policies.append(
+            {
+                "id": f"policy-{user}",
+                "rules": ["subscribe", "receive", "snapshot-query"],
                 "subjects": [f"user-{user}"],
             }
         )

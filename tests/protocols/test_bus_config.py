@@ -6,15 +6,17 @@ import argparse
 import json
 import os
 import stat
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
 import zenoh
 
-from protocols.bus import DEFAULT_ENDPOINT, BusConfig
+from protocols.bus import DEFAULT_ENDPOINT, BusConfig, watch_liveliness
 from protocols.errors import BusConfigError, CredentialsError
 from protocols.security import (
     ACL_MESSAGES,
+    RECEIVE_MESSAGES,
     acl_config,
     generate_credentials,
     read_credentials,
@@ -246,3 +248,52 @@ def test_as_dict_nests_the_settings(tmp_path: Path) -> None:
     path.write_text(json.dumps(doc))
     loaded = zenoh.Config.from_file(str(path))
     assert zget(loaded, "access_control/enabled") is True
+
+
+class FakeLiveliness:
+    """Stands in for ``session.liveliness()``: captures the subscriber callback."""
+
+    def __init__(self) -> None:
+        self.callback: Callable[[object], None] | None = None
+
+    def declare_subscriber(
+        self, key: str, callback: Callable[[object], None], *, history: bool
+    ) -> str:
+        self.key, self.callback, self.history = key, callback, history
+        return "subscriber"
+
+
+class FakeSample:
+    def __init__(self, key: str, kind: zenoh.SampleKind) -> None:
+        self.key_expr, self.kind = key, kind
+
+
+def test_watch_liveliness_reports_transitions_only() -> None:
+    fake = FakeLiveliness()
+    session = type("FakeSession", (), {"liveliness": lambda self: fake})()
+    events: list[tuple[str, bool]] = []
+    assert watch_liveliness(session, "f", lambda s, a: events.append((s, a))) == "subscriber"
+    assert fake.key == "shapeform/f/alive/*" and fake.history is True
+    put, delete = zenoh.SampleKind.PUT, zenoh.SampleKind.DELETE
+    assert fake.callback is not None
+    for key, kind in [
+        ("shapeform/f/alive/agent-1", put),
+        ("shapeform/f/alive/agent-1", put),
+        ("shapeform/f/alive/bogus-name", put),
+        ("shapeform/f/alive/agent-1", delete),
+        ("shapeform/f/alive/agent-1", delete),
+        ("shapeform/f/alive/bridge", put),
+    ]:
+        fake.callback(FakeSample(key, kind))
+    assert events == [("agent-1", True), ("agent-1", False), ("bridge", True)]
+
+
+def test_acl_readers_and_declarations() -> None:
+    acl = acl_config("f", 1, readers=["launcher"])
+    rules = {r["id"]: r for r in acl["rules"]}
+    assert {"declare_subscriber", "declare_queryable"} <= set(rules["receive"]["messages"])
+    assert rules["receive"]["messages"] == RECEIVE_MESSAGES
+    policies = {p["subjects"][0]: p["rules"] for p in acl["policies"]}
+    assert policies["user-launcher"] == ["subscribe", "receive", "snapshot-query"]
+    with pytest.raises(CredentialsError, match="already a user"):
+        acl_config("f", 1, readers=["bridge"])

@@ -314,3 +314,26 @@ def test_written_config_file_secures_a_router(spawn: Callable[..., Child], tmp_p
     with open_session(login) as session:
         assert session.info.routers_zid()
     assert router.terminate() == 0
+
+
+def test_declared_publisher_delivers_every_message(bus: Secured) -> None:
+    """A publisher declared before the subscriber must learn of it (egress declarations)."""
+    key = keys.state_key(FLEET, 1)
+    agent1 = bus.session("agent-1")
+    publisher = agent1.declare_publisher(key)
+    sink = Sink(bus.session("recorder"))
+    count = 50
+    first = None
+    for i in range(400):  # until the first arrives: the subscription propagates
+        publisher.put(f"warm-{i}".encode())
+        try:
+            first = sink.items.get(timeout=0.025)
+            break
+        except queue.Empty:
+            continue
+    assert first is not None, "nothing arrived from the declared publisher"
+    for i in range(count):
+        publisher.put(f"m{i}".encode())
+    got = [p for _, p in sink.until(key, f"m{count - 1}".encode()) if p.startswith(b"m")]
+    assert got == [f"m{i}".encode() for i in range(count)]
+    publisher.undeclare()
