@@ -91,9 +91,16 @@ def usernames(n_agents: int) -> list[str]:
     return [*agents, *SERVICE_SENDERS]
 
 
-def generate_credentials(n_agents: int) -> dict[str, str]:
-    """A fresh random password (``secrets.token_urlsafe(24)``) for every user of the fleet."""
-    return {user: secrets.token_urlsafe(24) for user in usernames(n_agents)}
+def generate_credentials(n_agents: int, *, extra_users: Sequence[str] = ()) -> dict[str, str]:
+    """A fresh random password (``secrets.token_urlsafe(24)``) for every user of the fleet,
+    plus ``extra_users`` (e.g. the ``readers`` of :func:`acl_config`)."""
+    users = usernames(n_agents)
+    for user in extra_users:
+        _check_entry(user, "-")
+        if user in users:
+            raise CredentialsError(f"extra user {user!r} is already a user of the fleet")
+        users.append(user)
+    return {user: secrets.token_urlsafe(24) for user in users}
 
 
 def _check_entry(user: str, password: str) -> None:

@@ -297,3 +297,7 @@ def test_acl_readers_and_declarations() -> None:
     assert policies["user-launcher"] == ["subscribe", "receive", "snapshot-query"]
     with pytest.raises(CredentialsError, match="already a user"):
         acl_config("f", 1, readers=["bridge"])
+    creds = generate_credentials(1, extra_users=["launcher"])
+    assert list(creds)[-1] == "launcher"
+    with pytest.raises(CredentialsError, match="already a user"):
+        generate_credentials(1, extra_users=["agent-1"])
