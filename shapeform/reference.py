@@ -7,6 +7,7 @@ from typing import Any
 from formation import FormationLaw
 from formation.metrics import run_metrics
 from formation.simulate import Trajectory, simulate_euler, simulate_ode
+from localizer.metrics import reference_target_metrics
 from scenario import Scenario
 from scenario.law import law_for
 
@@ -26,6 +27,9 @@ def reference_run(scenario: Scenario, *, integrator: str = "ode") -> tuple[Forma
     else:
         raise ValueError(f"integrator must be one of {INTEGRATORS}, found {integrator!r}")
     metrics = run_metrics(traj, law, shape_points=scenario.shape_points)
+    if scenario.target is not None:
+        # Samples are at the control ticks, so the agents' seeded sensors see what they would live.
+        metrics.update(reference_target_metrics(scenario, traj.z))
     metrics["scenario"] = scenario.name
     metrics["scenario_hash"] = scenario.hash
     return law, traj, metrics
