@@ -38,7 +38,7 @@ services:
       timeout: 8s
       retries: 5
       start_period: 30s
-    restart: on-failure
+    restart: "no"
     stop_grace_period: 15s
 
   agent-1:

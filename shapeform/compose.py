@@ -168,16 +168,20 @@ def compose_file(scenario: Scenario, options: ComposeOptions) -> dict[str, Any]:
 
     Start order through ``depends_on``: router healthy -> recorder healthy (so the MCAP
     holds the first tick) -> agents, localizer, bridge -> coordinator (after the agents).
+    Restarts: the router unless stopped; the processes on failure (an agent resumes from
+    the coordinator's snapshot); the recorder never (a restart would overwrite the file).
     Without a ``[target]`` the localizer has nothing to do and sits in profile
     ``localizer`` (started only with ``--profile localizer``).
     """
     scen = _scenario_target(options)
     ready = {"router": "service_healthy", "recorder": "service_healthy"}
     services: dict[str, Any] = {"router": _router_service()}
-    services["recorder"] = _python_service(
+    recorder = _python_service(
         scenario, options, sender="recorder", after={"router": "service_healthy"},
         command=["record", scen, "--out", RUN_FILE], volumes=["runs:/runs"],
     )
+    # A restarted recorder would start run.mcap afresh: keep the cut file (salvageable).
+    services["recorder"] = {**recorder, "restart": "no"}
     agents = [agent_sender(i) for i in range(1, scenario.n + 1)]
     for i, name in enumerate(agents, start=1):
         services[name] = _python_service(

@@ -302,8 +302,13 @@ class LocalStack:
             time.sleep(0.2)
 
     def start(self, names: Sequence[str], *, health_timeout: float = 40.0) -> None:
-        """Start ``names`` (and only those) in dependency order, honouring conditions."""
+        """Start ``names`` (and only those; not twice) in dependency order, honouring conditions.
+
+        A dependency outside ``names`` is not waited for (that service is not run).
+        """
         for name in self.start_order(names):
+            if name in self.children:
+                continue
             for dep, cond in self.services[name].get("depends_on", {}).items():
                 if dep not in names:
                     continue

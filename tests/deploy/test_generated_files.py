@@ -33,7 +33,8 @@ def test_checked_in_file_equals_generated(path: str, flags: tuple[str, ...]) -> 
     expected = generated_text(str(REPO / E1), *flags)
     actual = (REPO / path).read_text(encoding="utf-8")
     assert actual == expected, (
-        f"{path} differs from `shapeform compose {E1} {' '.join(flags)}`: regenerate it"
+        f"{path} is not the generator's output (protocols' ACL or the generator changed): "
+        f"regenerate with `shapeform compose {E1} {' '.join(flags)} > {path}`".replace("  ", " ")
     )
 
 
@@ -68,7 +69,7 @@ def test_services_scale_with_the_scenario(scenario: str, agents: int, has_target
         assert f"./{scenario}:/scenarios/{Path(scenario).name}:ro" in svc["volumes"]
         assert svc["healthcheck"]["test"][-2:] == ["--alive", name]
         assert svc["depends_on"]["router"] == {"condition": "service_healthy"}
-        assert svc["restart"] == "on-failure"
+        assert svc["restart"] == ("no" if name == "recorder" else "on-failure")
     secure = generated_json(scenario, "--secure")
     users = usernames(agents)
     assert set(secure["services"]) == {"router", *users}
