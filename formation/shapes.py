@@ -28,8 +28,9 @@ COLLINEAR_RTOL = 1e-9
 #: A realisation is accepted when every squared length matches to this relative error.
 REALIZE_RTOL = 1e-6
 #: A mirror image is flagged only when it fits better than the direct match by this much
-#: (shapes with a mirror symmetry, e.g. an equilateral triangle, fit both equally).
-MIRROR_MARGIN = 1e-9
+#: (shapes with a mirror symmetry, e.g. an equilateral triangle, fit both equally; the
+#: error is a square root, so rounding noise of 1e-16 in the residual shows as ~1e-8).
+MIRROR_MARGIN = 1e-6
 
 
 def shape_from_points(points: np.ndarray, edges: np.ndarray) -> np.ndarray:

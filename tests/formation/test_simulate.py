@@ -86,3 +86,19 @@ def test_unreachable_final_scale_is_a_clear_error() -> None:
     law = e1_law(mode="final", value=50.0, max_speed=10.0)
     with pytest.raises(FinalScaleUnreachableError, match=r"final scale 50 is unreachable"):
         final_scale_gains(law, E1_Z0, 50.0, simulate=_euler_final(10.0, 0.05))
+
+
+def test_similarity_flags_a_mirror_image_only() -> None:
+    from formation.shapes import similarity_error
+
+    pts = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 1.0], [0.3, 1.7]])
+    rot = np.array([[0.6, -0.8], [0.8, 0.6]])
+    similar = 3.0 * pts @ rot.T + [5.0, -1.0]
+    mirror = similar * [1.0, -1.0]
+    assert similarity_error(similar, pts).error < 1e-12 and not similarity_error(similar, pts).mirrored
+    assert similarity_error(mirror, pts).error < 1e-12 and similarity_error(mirror, pts).mirrored
+    flipped = pts.copy()
+    flipped[3] = [2.3, -0.7]  # a different shape
+    assert similarity_error(flipped, pts).error > 0.1
+    equilateral = np.array([[0.0, 0.0], [1.0, 0.0], [0.5, np.sqrt(3) / 2]])
+    assert not similarity_error(equilateral * 2.0, equilateral).mirrored  # symmetric: no flag
