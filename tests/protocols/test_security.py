@@ -243,15 +243,19 @@ def test_liveliness_tokens_only_for_oneself(bus: Secured) -> None:
     forged.undeclare()
 
 
-def test_subscription_outside_the_fleet_is_refused(bus: Secured) -> None:
-    sink_wide = queue.Queue[str]()
-    agent2 = bus.session("agent-2")
-    agent2.declare_subscriber("other-fleet/**", lambda s: sink_wide.put(str(s.key_expr)))
+def test_subscription_beyond_the_fleet_is_refused(bus: Secured) -> None:
+    """A subscriber on ``shapeform/**`` (wider than the fleet) gets nothing, the fleet's does."""
+    wide: queue.Queue[str] = queue.Queue()
+    agent2 = bus.session("agent-2")  # its own session: zenoh fans out locally per session
+    agent2.declare_subscriber("shapeform/**", lambda s: wide.put(str(s.key_expr)))
+    sink = Sink(bus.session("recorder"))
     agent1 = bus.session("agent-1")
-    agent1.put("other-fleet/x", b"x")
+    put_until_seen(agent1, sink, keys.state_key(FLEET, 1))
+    agent1.put(keys.state_key(FLEET, 1), b"barrier")
+    sink.until(keys.state_key(FLEET, 1), b"barrier")
     done = threading.Event()
     done.wait(QUIET_S)
-    assert sink_wide.empty()
+    assert wide.empty()
 
 
 def test_only_the_coordinator_serves_the_snapshot(bus: Secured) -> None:
