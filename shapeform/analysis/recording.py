@@ -4,7 +4,8 @@ The scenario is rebuilt from the stored TOML and the stored command-line overrid
 (metadata ``shapeform.scenario``) and must reproduce the stored hash. Every bus message is
 decoded strictly (``protocols.codec.decode_message``); what cannot be used is counted,
 never raised: ``malformed`` (not a valid message of its key's type), ``foreign_scenario``
-(another scenario hash), ``unknown_agent``, ``unclassified`` (not a shapeform data key).
+(another scenario hash), ``unknown_agent``, ``unclassified`` (not a shapeform data key),
+``foreign_fleet`` (a data key of another fleet).
 Of a (tick, agent) State, or a tick's Gains or Estimate, the one received last counts
 (lockstep agents re-publish a waiting State).
 """
@@ -108,7 +109,7 @@ def collect(rec: Recording) -> Recording:
             continue
         info = try_parse_key(m.topic)
         if info is None or info.fleet != rec.fleet:
-            rec.dropped["unclassified"] += 1
+            rec.dropped["unclassified" if info is None else "foreign_fleet"] += 1
             continue
         try:
             msg = decode_message(info.msg_type, m.data)
