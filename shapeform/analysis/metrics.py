@@ -5,9 +5,9 @@ is analysed up to the last tick with every agent's State (for a cut file: the cu
 State missing before that is carried forward from the agent's previous one (the initial
 position at tick 0), as the launcher's observer does, and counted in ``missing_states``.
 ``formation.simulate.trajectory_from_samples`` and ``formation.metrics.run_metrics`` then
-compute everything (integrator ``"recorded"``). With Estimate messages the target
-figures are added: the last observable estimate (fused when fused), its distance to the
-scenario's target, and the last ``det I``.
+compute everything (integrator ``"recorded"``). With Estimate messages (or a target) the
+target keys are added from the last Estimate by ``localizer.metrics.target_metrics``, as
+``up`` does.
 """
 
 from __future__ import annotations
@@ -21,6 +21,7 @@ import numpy as np
 from formation import FormationLaw
 from formation.metrics import run_metrics
 from formation.simulate import Trajectory, trajectory_from_samples
+from localizer.metrics import target_metrics
 from protocols.messages import Estimate
 from scenario.law import law_for
 from shapeform.analysis.errors import AnalysisError
@@ -122,17 +123,15 @@ def samples(rec: Recording, last: int) -> tuple[np.ndarray, np.ndarray, np.ndarr
 
 
 def _target_metrics(rec: Recording, last: int) -> dict[str, Any]:
+    """The target keys from the last Estimate up to `last` (``localizer.metrics``, as ``up``)."""
+    target = rec.scenario.target
     ticks = sorted(k for k in rec.estimates if k <= last)
-    if not ticks and rec.scenario.target is None:
+    if not ticks and target is None:
         return {}
-    point = next((p for k in reversed(ticks) if (p := estimate_point(rec.estimates[k])) is not None), None)
-    det = rec.estimates[ticks[-1]].det_fim if ticks else None
-    return {
-        "target_estimate": None if point is None else [float(point[0]), float(point[1])],
-        "target_error": None if point is None or rec.scenario.target is None else _error(point, rec.scenario.target),
-        "fim_det_final": None if det is None else float(det),
-        "estimates": len(ticks),
-    }
+    final = rec.estimates[ticks[-1]] if ticks else None
+    out = target_metrics(final, None if target is None else (target.position[0], target.position[1]))
+    out["estimates"] = len(ticks)
+    return out
 
 
 def _bus_figures(rec: Recording, filled: np.ndarray, last: int) -> dict[str, Any]:
