@@ -231,3 +231,18 @@ def test_dockerfile_requirements_step_runs(tmp_path: Path) -> None:
         cwd=tmp_path, capture_output=True, text=True, check=True,
     ).stdout.split()
     assert out == tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["dependencies"]
+
+
+def test_pip_install_dot_gets_every_subpackage() -> None:
+    """The image runs a non-editable ``pip install .``: a package missing from pyproject's
+    list is absent there (the venv's editable install hides it) and the CLI cannot start."""
+    pyproject = tomllib.loads((REPO / "pyproject.toml").read_text())
+    listed = set(pyproject["tool"]["setuptools"]["packages"])
+    found = set()
+    for top in {p.split(".")[0] for p in listed}:
+        for init in (REPO / top).rglob("__init__.py"):
+            found.add(".".join(init.parent.relative_to(REPO).parts))
+    assert found <= listed, (
+        f"not in pyproject.toml [tool.setuptools] packages, so not in the Docker image: "
+        f"{sorted(found - listed)}"
+    )
