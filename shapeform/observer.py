@@ -36,12 +36,12 @@ class Observer:
         self.ticks = scenario.ticks
         self._lock = threading.Lock()
         self._pos: dict[tuple[int, int], tuple[float, float]] = {}
-        self._complete_upto = -1
         self.last_gains: Gains | None = None
         self.statuses: dict[str, Status] = {}
         self.holds: list[tuple[str, int, str]] = []  # (sender, tick, reason) of each HOLD entered
         self.transitions: list[tuple[str, str, int]] = []  # (sender, new state, tick)
         self._newest: dict[int, State] = {}
+        self.session = session
         self.inbox = Inbox(fleet, scenario.hash, n_agents=scenario.n, check_order=False)
         self._subs = [
             subscribe(session, all_agents_wildcard(fleet, "state"), Receiver(self.inbox, self._on_message)),
@@ -80,22 +80,21 @@ class Observer:
         with self._lock:
             return self.statuses.get(sender)
 
-    def latest_complete_tick(self) -> int | None:
-        """Highest tick for which every agent's State was seen."""
+    def common_tick(self) -> int | None:
+        """The tick every agent has reached (the lowest of their newest States); None until all were heard."""
         with self._lock:
-            k = self._complete_upto + 1
-            while k <= self.ticks and all((k, a) in self._pos for a in range(1, self.n + 1)):
-                k += 1
-            self._complete_upto = k - 1
-            return None if k == 0 else k - 1
+            if len(self._newest) < self.n:
+                return None
+            return min(st.tick for st in self._newest.values())
 
     def progress(self) -> dict[str, Any]:
-        """tick, scale and shape error of the latest complete tick (for the progress line)."""
-        k = self.latest_complete_tick()
+        """tick, scale and shape error of the newest positions (for the progress line)."""
         with self._lock:
             g = self.last_gains
             holding = sorted(s for s, st in self.statuses.items() if st.state == "hold")
-            z = None if k is None else np.array([self._pos[(k, a)] for a in range(1, self.n + 1)])
+            newest = dict(self._newest)
+        k = min((st.tick for st in newest.values()), default=None) if len(newest) == self.n else None
+        z = None if k is None else np.array([[newest[a].x, newest[a].y] for a in range(1, self.n + 1)])
         err = None if z is None else shape_error(z, self.scenario.graph.edges, self.scenario.shape_sq)[0]
         return {"tick": k, "ticks": self.ticks, "scale": None if g is None else g.scale,
                 "shape_error": err, "holding": holding}

@@ -10,6 +10,10 @@ import pytest
 
 from formation.metrics import shape_error
 from formation.simulate import simulate_euler
+from protocols.bus import Received, Receiver, subscribe
+from protocols.codec import Inbox
+from protocols.keys import all_agents_wildcard
+from protocols.messages import Command
 from scenario.law import law_for
 from shapeform.observer import Observer
 from tests.helpers import Child, wait_until
@@ -31,13 +35,29 @@ def _running_after(obs: Observer, sender: str, tick: int) -> bool:
     return any(s == sender and state == "running" and t > tick for s, state, t in obs.transitions)
 
 
+class Commands:
+    """Every Command seen on the bus: (agent, tick) -> hold flag (the latest one)."""
+
+    def __init__(self, fleet: Fleet, session: object) -> None:
+        self.hold: dict[tuple[int, int], bool] = {}
+        inbox = Inbox(fleet.fleet, fleet.scenario.hash, check_order=False)
+        self.sub = subscribe(session, all_agents_wildcard(fleet.fleet, "cmd"), Receiver(inbox, self._on))  # type: ignore[arg-type]
+
+    def _on(self, rx: Received) -> None:
+        if isinstance(rx.msg, Command):
+            self.hold[(rx.msg.agent, rx.msg.tick)] = rx.msg.hold
+
+    def between(self, agent: int, first: int, last: int) -> list[bool]:
+        return [h for (a, t), h in sorted(self.hold.items()) if a == agent and first <= t <= last]
+
+
 def _final_shape_error(obs: Observer) -> float:
     _, z, _ = obs.samples()
     return shape_error(z[-1], obs.scenario.graph.edges, obs.scenario.shape_sq)[0]
 
 
 def _wait_tick(obs: Observer, tick: int, *, timeout: float = 60.0) -> None:
-    wait_until(lambda: (obs.latest_complete_tick() or -1) >= tick, timeout=timeout, interval=0.02,
+    wait_until(lambda: (obs.common_tick() or -1) >= tick, timeout=timeout, interval=0.02,
                what=f"every agent's state of tick {tick}")
 
 
@@ -47,6 +67,7 @@ def test_realtime_agent_killed_then_restarted(spawn: Callable[..., Child], zenoh
     victim = 2
     neighbours = [f"agent-{j + 1}" for j in fleet.scenario.graph.tri_neighbours(victim - 1)]
     with probe(fleet) as obs:
+        commands = Commands(fleet, obs.session)
         fleet.start()
         _wait_tick(obs, 25)
         fleet.children[f"agent-{victim}"].kill()  # SIGKILL by PID
@@ -54,12 +75,16 @@ def test_realtime_agent_killed_then_restarted(spawn: Callable[..., Child], zenoh
             wait_until(lambda n=name: _holding(obs, n, f"agent-{victim}"), timeout=10, what=f"{name} HOLD")
         last = obs.newest_state(victim)
         assert last is not None
+        restart_tick = max(s.tick for a in range(1, fleet.scenario.n + 1) if (s := obs.newest_state(a)))
         for name in neighbours:
-            assert _hold_tick(obs, name, f"agent-{victim}") - last.tick <= 3, obs.holds
+            # from the 3rd tick after the victim's last State on, a neighbour commands zero (HOLD)
+            held = commands.between(int(name.split("-")[1]), last.tick + 3, restart_tick)
+            assert held and all(held), (name, last.tick, held[:10])
         fleet.start_agent(victim)
         for name in neighbours:
             wait_until(lambda n=name: _running_after(obs, n, last.tick), timeout=30, what=f"{name} to resume")
         codes = fleet.wait_done(timeout=60)
+        commands.sub.undeclare()
     assert all(code == 0 for code in codes.values()), (codes, fleet.logs())
     assert _final_shape_error(obs) < 1e-3
 

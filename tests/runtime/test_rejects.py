@@ -72,7 +72,7 @@ def test_bad_messages_dropped_counted_and_run_converges(spawn: Callable[..., Chi
     senders = ["coordinator", *(f"agent-{i}" for i in range(1, fleet.scenario.n + 1))]
     with probe(fleet) as obs, open_session(BusConfig(mode="client", connect=(fleet.endpoint,))) as attacker:
         fleet.start()
-        wait_until(lambda: (obs.latest_complete_tick() or -1) >= 10, timeout=60, what="tick 10")
+        wait_until(lambda: (obs.common_tick() or -1) >= 10, timeout=60, what="tick 10")
         for key, payload in bad_payloads(fleet) * 3:
             attacker.put(key, payload)
         for sender in senders:
