@@ -6,7 +6,8 @@ from collections.abc import Callable, Iterator
 
 import pytest
 
-from tests.helpers import Child, spawn as _spawn, start_router
+from tests.helpers import Child, start_router
+from tests.helpers import spawn as _spawn
 
 
 @pytest.fixture
