@@ -36,7 +36,8 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     parser = subparsers.add_parser(
         "compose",
         help="print the docker-compose file (or router config, or secrets) for a scenario",
-        description=__doc__.split("\n\n")[0],
+        description="Print the docker-compose file (or, with --router-config, the router's "
+        "JSON5 config) generated from a scenario; --secrets writes fresh credentials.",
     )
     parser.add_argument("scenario", metavar="SCENARIO", help="scenario TOML file")
     parser.add_argument(
