@@ -37,6 +37,9 @@ class MavlinkTableLike(Protocol):
     setpoint_hz: float
     stale_after: float
     autopilot: str
+    heartbeat_timeout: float
+    telemetry_hz: float
+    arm_timeout: float
 
 
 def _positive(name: str, value: float) -> None:
@@ -177,16 +180,25 @@ class BridgeConfig:
         url: str | None = None,
         **options: object,
     ) -> BridgeConfig:
-        """From a scenario ``[mavlink]`` table; ``url`` (the CLI's --mavlink) beats the file."""
+        """From a scenario ``[mavlink]`` table; ``url`` (the CLI's --mavlink) beats the file.
+
+        ``options`` (any other field, e.g. ``stale_after``) beat the table too.
+        """
         lat, lon, alt = table.origin
         try:
             origin = GeoPoint(float(lat), float(lon), float(alt))
         except ValueError as exc:
             raise BridgeConfigError(f"[mavlink] origin: {exc}") from None
+        fields: dict[str, object] = {
+            "own_sysid": table.bridge_sysid, "own_compid": table.bridge_compid,
+            "altitude": table.altitude, "setpoint_hz": table.setpoint_hz,
+            "stale_after": table.stale_after, "autopilot": table.autopilot,
+            "heartbeat_timeout": table.heartbeat_timeout, "telemetry_hz": table.telemetry_hz,
+            "arm_timeout": table.arm_timeout,
+        }
+        fields.update(options)
         return cls.for_fleet(
             n_agents, max_speed=max_speed, origin=origin,
             url=url if url is not None else table.url, endpoints=table.endpoints,
-            sysids=table.sysids, own_sysid=table.bridge_sysid, own_compid=table.bridge_compid,
-            altitude=table.altitude, setpoint_hz=table.setpoint_hz,
-            stale_after=table.stale_after, autopilot=table.autopilot, **options,
+            sysids=table.sysids, **fields,
         )

@@ -36,7 +36,8 @@ TABLES = {
     "bus": {"mode", "stale_ticks", "stale_s"},
     "vehicle": {"model"},
     "mavlink": {"url", "endpoints", "sysids", "bridge_sysid", "bridge_compid", "origin",
-                "altitude", "setpoint_hz", "stale_after", "autopilot"},
+                "altitude", "setpoint_hz", "stale_after", "autopilot", "heartbeat_timeout",
+                "telemetry_hz", "arm_timeout"},
 }
 OVERRIDE_KEYS = ("scale", "normalize", "duration", "rate_hz", "gain", "max_speed", "mode")
 
@@ -218,12 +219,9 @@ def _mavlink(tbl: dict[str, Any], n: int) -> MavlinkTable:
         raise ScenarioError(f"[mavlink] origin: expected [lat_deg, lon_deg, alt_m], found {origin!r}")
     if not (-90 <= origin[0] <= 90 and -180 <= origin[1] <= 180):
         raise ScenarioError(f"[mavlink] origin: latitude/longitude out of range, found {origin!r}")
-    setpoint_hz = _num(tbl, "setpoint_hz", "mavlink", 20.0, positive=True)
-    if setpoint_hz < 10:
-        raise ScenarioError(f"[mavlink] setpoint_hz: must be >= 10 (PX4 and ArduPilot time out on slower streams), found {setpoint_hz}")
-    autopilot = tbl.get("autopilot", "ardupilot")
-    if autopilot not in ("ardupilot", "px4"):
-        raise ScenarioError(f'[mavlink] autopilot: expected "ardupilot" or "px4", found {autopilot!r}')
+    autopilot = tbl.get("autopilot", "auto")
+    if autopilot not in ("ardupilot", "px4", "auto"):
+        raise ScenarioError(f'[mavlink] autopilot: expected "ardupilot", "px4" or "auto", found {autopilot!r}')
     ids = {}
     for key in ("bridge_sysid", "bridge_compid"):
         v = tbl.get(key, getattr(MavlinkTable, key))
@@ -235,10 +233,18 @@ def _mavlink(tbl: dict[str, Any], n: int) -> MavlinkTable:
         raise ScenarioError(f"[mavlink] url: expected a pymavlink connection string, found {url!r}")
     return MavlinkTable(
         url=url, endpoints=_str_list(tbl, "endpoints", n), sysids=tuple(sysids), **ids,
-        origin=(float(origin[0]), float(origin[1]), float(origin[2])),
-        altitude=_num(tbl, "altitude", "mavlink", 10.0, positive=True), setpoint_hz=setpoint_hz,
-        stale_after=_num(tbl, "stale_after", "mavlink", 0.5, positive=True), autopilot=autopilot,
+        origin=(float(origin[0]), float(origin[1]), float(origin[2])), autopilot=autopilot,
+        **_mavlink_numbers(tbl),
     )
+
+
+def _mavlink_numbers(tbl: dict[str, Any]) -> dict[str, float]:
+    """The positive numbers of ``[mavlink]``: rates (Hz), timeouts (s), altitude (m)."""
+    out = {key: _num(tbl, key, "mavlink", getattr(MavlinkTable, key), positive=True)
+           for key in ("altitude", "setpoint_hz", "stale_after", "heartbeat_timeout", "telemetry_hz", "arm_timeout")}
+    if out["setpoint_hz"] < 10:
+        raise ScenarioError(f"[mavlink] setpoint_hz: must be >= 10 (PX4 and ArduPilot time out on slower streams), found {out['setpoint_hz']}")
+    return out
 
 
 def _apply_overrides(doc: dict[str, Any], overrides: dict[str, Any]) -> None:

@@ -62,9 +62,12 @@ class MavlinkTable:
     bridge_compid: int = 191
     origin: tuple[float, float, float] = (47.397742, 8.545594, 488.0)
     altitude: float = 10.0
-    setpoint_hz: float = 20.0
-    stale_after: float = 0.5
-    autopilot: str = "ardupilot"
+    setpoint_hz: float = 20.0  # per agent, >= 10
+    stale_after: float = 0.5  # s: older commands -> zero velocity; older vehicle feedback -> HOLD
+    autopilot: str = "auto"  # "ardupilot" | "px4" | "auto" (from each vehicle's HEARTBEAT)
+    heartbeat_timeout: float = 3.0  # s without a vehicle HEARTBEAT -> reported lost
+    telemetry_hz: float = 10.0  # GLOBAL_POSITION_INT / LOCAL_POSITION_NED rate asked of each vehicle
+    arm_timeout: float = 90.0  # s of arming attempts before --arm-and-fly gives up
 
 
 @dataclass(frozen=True)

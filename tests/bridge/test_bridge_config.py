@@ -25,6 +25,9 @@ class Table:
     setpoint_hz: float = 20.0
     stale_after: float = 0.5
     autopilot: str = "ardupilot"
+    heartbeat_timeout: float = 3.0
+    telemetry_hz: float = 10.0
+    arm_timeout: float = 90.0
 
 
 def test_defaults_one_link_sysid_is_agent_id() -> None:

@@ -61,6 +61,10 @@ BAD = [
     ("bad bus mode", GOOD + '\n[bus]\nmode = "fast"\n', r'\[bus\] mode: expected "lockstep" or "realtime"'),
     ("slow setpoints", GOOD + "\n[mavlink]\nsetpoint_hz = 5\n", r"setpoint_hz: must be >= 10"),
     ("bad target", GOOD + "\n[target]\nposition = [1]\n", r"\[target\] position: expected \[x, y\] finite numbers"),
+    ("bad autopilot", GOOD + '\n[mavlink]\nautopilot = "betaflight"\n', r'\[mavlink\] autopilot: expected "ardupilot", "px4" or "auto", found \'betaflight\''),
+    ("zero heartbeat timeout", GOOD + "\n[mavlink]\nheartbeat_timeout = 0\n", r"\[mavlink\] heartbeat_timeout: must be > 0, found 0"),
+    ("text telemetry rate", GOOD + '\n[mavlink]\ntelemetry_hz = "fast"\n', r"\[mavlink\] telemetry_hz: expected a number, found str 'fast'"),
+    ("negative arm timeout", GOOD + "\n[mavlink]\narm_timeout = -1\n", r"\[mavlink\] arm_timeout: must be > 0, found -1"),
 ]
 
 
