@@ -21,9 +21,10 @@ from bridge.corestate import (
 )
 from bridge.failsafe import CommandGate, HoldReason, ResolvedCommand
 from bridge.modes import FlightSequence, feed_message
-from bridge.packets import MAVLinkMessage, PacketEncoder, PacketParser
+from bridge.packets import MAVLinkMessage, PacketEncoder, PacketParser, mavlink
 
 __all__ = [
+    "STOPPING",
     "BridgeCore",
     "SentSetpoint",
     "OutgoingPacket",
@@ -34,8 +35,11 @@ __all__ = [
     "VehicleReport",
 ]
 
+#: ``SentSetpoint.hold`` of the zero setpoints sent when the bridge stops.
+STOPPING = "bridge-stopping"
 _HEARTBEAT_PERIOD = 1.0  # s, the bridge's own heartbeat (MAVLink convention)
 _MAX_EVENTS = 10_000  # events kept when nobody drains them
+_ORIGIN_RETRY = 5.0  # s between GPS_GLOBAL_ORIGIN requests while a vehicle has not sent one
 
 
 @dataclass(frozen=True)
@@ -152,6 +156,29 @@ class BridgeCore:
                         packets.append(sent[1])
             return StepOutput(tuple(packets), tuple(setpoints))
 
+    def final_zero(self, now: float) -> StepOutput:
+        """One zero-velocity setpoint to every vehicle, now (the bridge is stopping).
+
+        Sent whatever the schedule and the arm-and-fly phase: a vehicle should hover, not
+        fly on at its last velocity until its own timeout (GUID_TIMEOUT, offboard loss).
+        """
+        with self._lock:
+            t0 = self._t0 if self._t0 is not None else now
+            packets: list[OutgoingPacket] = []
+            setpoints: list[SentSetpoint] = []
+            for v in self._vehicles.values():
+                ms = int(round((now - t0) * 1000.0))
+                data = self._encoder.velocity_setpoint(
+                    target_system=v.sysid, vx=0.0, vy=0.0, vz=0.0, time_boot_ms=ms,
+                    target_component=self.config.target_component)
+                self._counters.setpoints_sent += 1
+                self._counters.hold_setpoints += 1
+                packets.append(OutgoingPacket(v.endpoint, data, "setpoint", v.agent))
+                setpoints.append(SentSetpoint(now, v.agent, v.sysid, v.endpoint, 0.0, 0.0, 0.0,
+                                              STOPPING, f"agent {v.agent}: bridge stopping",
+                                              False, None, ms))
+            return StepOutput(tuple(packets), tuple(setpoints))
+
     def _heartbeats(self) -> list[OutgoingPacket]:
         self._counters.heartbeats_sent += len(self.config.unique_endpoints)
         return [OutgoingPacket(url, self._encoder.heartbeat(), "heartbeat", None)
@@ -261,10 +288,15 @@ class BridgeCore:
         elif kind == "GLOBAL_POSITION_INT":
             report = v.report_from(msg, now, origin=self.config.origin,
                                    heartbeat_ok=bool(v.heartbeat_ok))
-            self._counters.no_position += report is None
+            self._counters.no_position += report is None and v.ekf_origin is None
             return report
         elif kind == "LOCAL_POSITION_NED":
-            v.local_ned = (float(msg.x), float(msg.y), float(msg.z))
+            return v.report_from_local(msg, now, origin=self.config.origin,
+                                       heartbeat_ok=bool(v.heartbeat_ok))
+        elif kind == "GPS_GLOBAL_ORIGIN" and (o := v.set_ekf_origin(msg)) is not None:
+            self._event(now, "ekf-origin", v.agent, f"agent {v.agent} (sysid {v.sysid}): EKF "
+                        f"origin {o.lat_deg:.7f}, {o.lon_deg:.7f}, {o.alt_m:.2f} m: positions "
+                        "from LOCAL_POSITION_NED about it")
         elif kind == "COMMAND_ACK":
             text = v.describe_ack(msg, own_sysid=self.config.own_sysid)
             if text is not None:
@@ -276,6 +308,12 @@ class BridgeCore:
     def _on_heartbeat(self, v: VehicleState, msg: MAVLinkMessage, now: float) -> None:
         regained = v.heartbeat_ok is not True
         v.on_heartbeat(msg, now)
+        if v.ekf_origin is None and now >= v.next_origin_request:  # until it answers, every 5 s
+            v.next_origin_request = now + _ORIGIN_RETRY
+            data = self._encoder.request_message(
+                target_system=v.sysid, message_id=mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN)
+            self._pending.append(OutgoingPacket(v.endpoint, data, "command", v.agent))
+            self._counters.commands_sent += 1
         if not regained:
             return
         if v.heartbeat_count > 1 or v.lost_before:

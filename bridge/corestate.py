@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable
 from dataclasses import dataclass, field, fields
 
 from bridge.config import BridgeConfig
-from bridge.geodetic import GeoPoint, geodetic_to_ned
+from bridge.geodetic import GeoPoint, ecef_to_geodetic, ecef_to_ned, geodetic_to_ned, ned_to_ecef
 from bridge.modes import ArduPilotSequence, FlightSequence, Px4Sequence, result_name, statustext
 from bridge.packets import MAVLinkMessage, PacketParser, mavlink
 
@@ -20,7 +21,12 @@ _STREAMED = (mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mavlink.MAVLINK_MSG_ID_
 
 @dataclass(frozen=True)
 class VehicleReport:
-    """A vehicle's position in the common formation frame, from GLOBAL_POSITION_INT."""
+    """A vehicle's position in the common formation frame.
+
+    From LOCAL_POSITION_NED about the vehicle's EKF origin (GPS_GLOBAL_ORIGIN) once that
+    origin is known: float metres, a constant origin bias of at most ~0.6 cm. Before, from
+    GLOBAL_POSITION_INT, whose 1e-7 degree integers move in ~1.1 cm steps.
+    """
 
     t: float  # s, core clock, when the message was received
     agent: int
@@ -47,7 +53,7 @@ class BridgeEvent:
     """Something to report: ``kind`` is a stable string, ``message`` says it in words.
 
     Kinds: no-command, stale-command, command-fresh, rejected-command, heartbeat-lost,
-    heartbeat-ok, unknown-sysid, ack, statustext, arm-and-fly-progress,
+    heartbeat-ok, unknown-sysid, ack, statustext, ekf-origin, arm-and-fly-progress,
     arm-and-fly-done, arm-and-fly-warning, arm-and-fly-error.
     """
 
@@ -96,6 +102,9 @@ class VehicleState:
     base_mode: int | None = None
     custom_mode: int | None = None
     local_ned: tuple[float, float, float] | None = None
+    ekf_origin: GeoPoint | None = None  # GPS_GLOBAL_ORIGIN: what LOCAL_POSITION_NED is about
+    relative_alt: float | None = None  # m above home, from the last GLOBAL_POSITION_INT
+    next_origin_request: float = 0.0  # s, core clock
     hold: str | None = INITIAL_HOLD
     sequence: FlightSequence | None = None
     last_report: VehicleReport | None = None
@@ -128,19 +137,55 @@ class VehicleState:
 
     def report_from(self, msg: MAVLinkMessage, now: float, *, origin: GeoPoint,
                     heartbeat_ok: bool) -> VehicleReport | None:
-        if msg.lat == 0 and msg.lon == 0:
-            return None  # no position fix yet
+        """From GLOBAL_POSITION_INT; None without a fix, or once the EKF origin is known."""
+        self.relative_alt = msg.relative_alt / 1000.0
+        if self.ekf_origin is not None or (msg.lat == 0 and msg.lon == 0):
+            return None  # positions come from LOCAL_POSITION_NED / no position fix yet
         try:
             point = GeoPoint(msg.lat / 1e7, msg.lon / 1e7, msg.alt / 1000.0)
         except ValueError:
             return None
         x, y, z = geodetic_to_ned(point, origin=origin)
+        return self._report(now, (x, y, z), (msg.vx / 100.0, msg.vy / 100.0, msg.vz / 100.0),
+                            point, time_boot_ms=int(msg.time_boot_ms), heartbeat_ok=heartbeat_ok)
+
+    def set_ekf_origin(self, msg: MAVLinkMessage) -> GeoPoint | None:
+        """Keep a GPS_GLOBAL_ORIGIN; the origin when it is new or moved (0, 0 means unset)."""
+        if msg.latitude == 0 and msg.longitude == 0:
+            return None
+        try:
+            point = GeoPoint(msg.latitude / 1e7, msg.longitude / 1e7, msg.altitude / 1000.0)
+        except ValueError:
+            return None
+        changed, self.ekf_origin = point != self.ekf_origin, point
+        return point if changed else None
+
+    def report_from_local(self, msg: MAVLinkMessage, now: float, *, origin: GeoPoint,
+                          heartbeat_ok: bool) -> VehicleReport | None:
+        """From LOCAL_POSITION_NED about the EKF origin, through ECEF; None without one."""
+        local = (float(msg.x), float(msg.y), float(msg.z))
+        vel = (float(msg.vx), float(msg.vy), float(msg.vz))
+        if not all(math.isfinite(c) and abs(c) < 1e7 for c in local + vel):
+            return None
+        self.local_ned = local
+        if self.ekf_origin is None:
+            return None
+        ecef = ned_to_ecef(*local, origin=self.ekf_origin)
+        ahead = ned_to_ecef(*(p + v for p, v in zip(local, vel, strict=True)), origin=self.ekf_origin)
+        here, there = ecef_to_ned(*ecef, origin=origin), ecef_to_ned(*ahead, origin=origin)
+        velocity = (there[0] - here[0], there[1] - here[1], there[2] - here[2])
+        return self._report(now, here, velocity, ecef_to_geodetic(*ecef),
+                            time_boot_ms=int(msg.time_boot_ms), heartbeat_ok=heartbeat_ok)
+
+    def _report(self, now: float, ned: tuple[float, float, float],
+                vel: tuple[float, float, float], point: GeoPoint, *, time_boot_ms: int,
+                heartbeat_ok: bool) -> VehicleReport:
         armed = None if self.base_mode is None else bool(self.base_mode & _ARMED)
         report = VehicleReport(
-            t=now, agent=self.agent, sysid=self.sysid, x=x, y=y, z=z,
-            vx=msg.vx / 100.0, vy=msg.vy / 100.0, vz=msg.vz / 100.0,
-            lat_deg=point.lat_deg, lon_deg=point.lon_deg, alt_m=point.alt_m,
-            relative_alt_m=msg.relative_alt / 1000.0, time_boot_ms=int(msg.time_boot_ms),
+            t=now, agent=self.agent, sysid=self.sysid, x=ned[0], y=ned[1], z=ned[2],
+            vx=vel[0], vy=vel[1], vz=vel[2], lat_deg=point.lat_deg, lon_deg=point.lon_deg,
+            alt_m=point.alt_m, time_boot_ms=time_boot_ms,
+            relative_alt_m=self.relative_alt if self.relative_alt is not None else -ned[2],
             heartbeat_ok=heartbeat_ok, armed=armed, custom_mode=self.custom_mode,
             local_ned=self.local_ned,
         )

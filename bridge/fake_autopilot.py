@@ -3,7 +3,8 @@
 It is not a flight simulator and not SITL: per sysid it runs a ``FakeVehicle`` (a single
 integrator with ArduPilot-like GUIDED handling, or PX4-like OFFBOARD), sends HEARTBEAT at
 1 Hz and GLOBAL_POSITION_INT / LOCAL_POSITION_NED at ``position_hz``, answers
-COMMAND_LONG with COMMAND_ACK, and can be told to go silent. It listens on UDP (replying
+COMMAND_LONG with COMMAND_ACK (and a GPS_GLOBAL_ORIGIN request with its home), and can be
+told to go silent. It listens on UDP (replying
 to every address it has heard from, so the bridge connects with ``udpout:``) or TCP
 (the bridge connects with ``tcp:``). Runs in a thread (``with FakeAutopilot(...)``) or as
 
@@ -117,7 +118,7 @@ class FakeAutopilot:
     def __init__(self, sysids: Iterable[int], *, homes: GeoPoint | Mapping[int, GeoPoint],
                  listen: str = "udp:127.0.0.1:0", flavor: str = "ardupilot",
                  start_alt: float = 10.0, landed: bool = False, arm_ready_after: float = 0.0,
-                 position_hz: float = 20.0, guid_timeout: float = 3.0,
+                 position_hz: float = 20.0, guid_timeout: float = 3.0, ekf_origin: bool = True,
                  lifetime: float | None = 120.0, record: int = 100_000) -> None:
         if flavor not in FLAVORS:
             raise ValueError(f"flavor must be one of {FLAVORS}, found {flavor!r}")
@@ -126,7 +127,7 @@ class FakeAutopilot:
         self.vehicles = {
             s: FakeVehicle(s, homes if isinstance(homes, GeoPoint) else homes[s], flavor=flavor,
                            start_alt=start_alt, landed=landed, arm_ready_at=arm_ready_after,
-                           guid_timeout=guid_timeout, boot=now)
+                           guid_timeout=guid_timeout, ekf_origin=ekf_origin, boot=now)
             for s in sysids
         }
         self.position_period = 1.0 / position_hz
@@ -244,6 +245,7 @@ class FakeAutopilot:
                     result, text = v.on_command(msg, now)
                     replies += [v.statustext(text)] if text else []
                     replies.append(v.ack(msg, result))
+                    replies += [v.gps_global_origin(now)] if v.answers_request(msg) else []
             self._cond.notify_all()
         for data in replies:
             self._transport.send(data)
@@ -275,13 +277,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--arm-ready-after", type=float, default=0.0,
                         help="s after start during which arming is refused")
     parser.add_argument("--lifetime", type=float, default=60.0, help="exit after this many s")
+    parser.add_argument("--no-ekf-origin", dest="ekf_origin", action="store_false",
+                        help="ignore GPS_GLOBAL_ORIGIN requests (positions by GLOBAL_POSITION_INT)")
     args = parser.parse_args(argv)
     try:
         sysids = [int(s) for s in args.sysids.split(",")]
         homes = _parse_homes(args.home or ["47.397742,8.545594,488"], sysids)
         fake = FakeAutopilot(sysids, homes=homes, listen=args.listen, flavor=args.flavor,
                              landed=args.landed, arm_ready_after=args.arm_ready_after,
-                             lifetime=args.lifetime)
+                             lifetime=args.lifetime, ekf_origin=args.ekf_origin)
     except (ValueError, OSError) as exc:
         print(f"fake autopilot: {exc}", file=sys.stderr)
         return 2

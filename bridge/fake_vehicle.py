@@ -37,6 +37,7 @@ class FakeVehicle:
     landed: bool = False
     arm_ready_at: float = 0.0
     guid_timeout: float = 3.0
+    ekf_origin: bool = True  # answer a GPS_GLOBAL_ORIGIN request (the origin is home)
     silent: bool = False
     ned: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # m about home
     vel: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # m/s NED
@@ -120,6 +121,8 @@ class FakeVehicle:
             return mavlink.MAV_RESULT_ACCEPTED, ""
         if cmd == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
             return mavlink.MAV_RESULT_ACCEPTED, ""
+        if cmd == mavlink.MAV_CMD_REQUEST_MESSAGE and self.answers_request(msg):
+            return mavlink.MAV_RESULT_ACCEPTED, ""
         return mavlink.MAV_RESULT_UNSUPPORTED, ""
 
     def _arm(self, arm: bool, now: float) -> tuple[int, str]:
@@ -166,6 +169,18 @@ class FakeVehicle:
             round(-d * 1000), vn, ve, vd, 65535)
         lpn = self.enc.mav.local_position_ned_encode(ms, n, e, d, *self.vel)
         return [self.enc.pack(gpi), self.enc.pack(lpn)]
+
+    def answers_request(self, msg: MAVLinkMessage) -> bool:
+        """A MAV_CMD_REQUEST_MESSAGE this vehicle answers (GPS_GLOBAL_ORIGIN only)."""
+        return (int(msg.command) == mavlink.MAV_CMD_REQUEST_MESSAGE and self.ekf_origin
+                and int(msg.param1) == mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN)
+
+    def gps_global_origin(self, now: float) -> bytes:
+        """GPS_GLOBAL_ORIGIN: home, which LOCAL_POSITION_NED is about."""
+        usec = int((now - self.boot) * 1e6)
+        return self.enc.pack(self.enc.mav.gps_global_origin_encode(
+            round(self.home.lat_deg * 1e7), round(self.home.lon_deg * 1e7),
+            round(self.home.alt_m * 1000), usec))
 
     def ack(self, msg: MAVLinkMessage, result: int) -> bytes:
         return self.enc.pack(self.enc.mav.command_ack_encode(

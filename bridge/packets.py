@@ -158,6 +158,12 @@ class PacketEncoder:
             params=(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, altitude),
         )
 
+    def request_message(self, *, target_system: int, message_id: int) -> bytes:
+        """MAV_CMD_REQUEST_MESSAGE: ask the vehicle to send ``message_id`` once."""
+        return self.command_long(target_system=target_system,
+                                 command=mavlink.MAV_CMD_REQUEST_MESSAGE,
+                                 params=(float(message_id),))
+
     def message_interval(self, *, target_system: int, message_id: int, hz: float) -> bytes:
         """MAV_CMD_SET_MESSAGE_INTERVAL: ask the vehicle to stream ``message_id`` at ``hz``."""
         if not (math.isfinite(hz) and hz > 0):

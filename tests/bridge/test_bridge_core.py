@@ -194,7 +194,7 @@ def test_first_heartbeat_requests_telemetry_streams() -> None:
     out = core.step(0.02)
     cmds = decode([p.data for p in out.packets if p.kind == "command"])
     assert {(m.command, m.param1, m.param2) for m in cmds} == {
-        (511, 33.0, 200000.0), (511, 32.0, 200000.0)}
+        (511, 33.0, 200000.0), (511, 32.0, 200000.0), (512, 49.0, 0.0)}  # + GPS_GLOBAL_ORIGIN
 
 
 def test_ack_and_statustext_become_events() -> None:
