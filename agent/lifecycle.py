@@ -5,6 +5,7 @@
 * :class:`Presence` — who is alive, from the liveliness tokens ``shapeform/<fleet>/alive/*``.
 * :class:`Clocks` — the injected clocks: monotonic seconds for timeouts, wall-clock ns
   for headers and the realtime tick grid.
+* :class:`ExpressPublisher` — ``protocols.bus.Publisher`` with zenoh's ``express`` flag.
 """
 
 from __future__ import annotations
@@ -20,9 +21,11 @@ from typing import Any
 
 import zenoh
 
-from protocols.bus import watch_liveliness
+from protocols.bus import Publisher, watch_liveliness
+from protocols.codec import encode
+from protocols.messages import Message, schema_name
 
-__all__ = ["Clocks", "StopFlag", "Presence", "stop_on_signals"]
+__all__ = ["Clocks", "StopFlag", "Presence", "ExpressPublisher", "stop_on_signals"]
 
 
 @dataclass(frozen=True)
@@ -121,3 +124,24 @@ class Presence:
 
     def __exit__(self, *_exc: object) -> None:
         self.close()
+
+
+class ExpressPublisher(Publisher):
+    """``protocols.bus.Publisher`` whose zenoh publishers are ``express`` (not batched).
+
+    Zenoh batches small messages by default; on one machine that put a State -> Gains ->
+    Command round trip at ~250 us per hop pair instead of ~75 us (measured with 300-byte
+    payloads through a router). Same encoding and congestion control as the base class.
+    TODO(protocols): an ``express`` option on protocols.bus.Publisher would replace this.
+    """
+
+    def put(self, key: str, msg: Message) -> None:
+        payload = encode(msg)
+        publisher = self._publishers.get(key)
+        if publisher is None:
+            encoding = zenoh.Encoding.APPLICATION_JSON.with_schema(schema_name(type(msg)))
+            publisher = self._session.declare_publisher(
+                key, encoding=encoding, congestion_control=self._congestion, express=True
+            )
+            self._publishers[key] = publisher
+        publisher.put(payload)

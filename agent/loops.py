@@ -10,11 +10,12 @@ import zenoh
 
 from agent.bearing_sensor import BearingSensor, BearingSensorError
 from agent.core import AgentCore, Inputs, gains_problem
-from agent.lifecycle import Presence
+from agent.lifecycle import ExpressPublisher, Presence
+from agent.mavlink_vehicle import open_vehicle
 from agent.snapshot import Snapshot, query_snapshot
 from agent.ticks import run_lockstep, run_realtime
 from agent.vehicle import Vehicle, make_vehicle
-from protocols.bus import Publisher, Received, Receiver, declare_liveliness, subscribe
+from protocols.bus import Received, Receiver, declare_liveliness, subscribe
 from protocols.codec import Inbox, Stamper
 from protocols.keys import (
     agent_sender,
@@ -57,11 +58,11 @@ class AgentRun:
         }
         self.sensor = None if sc.target is None else BearingSensor.from_target(sc.target, agent_id=config.agent)
         self._bearing_tick = -1  # one bearing per tick, however often State(tick) is re-published
-        self.vehicle: Vehicle = make_vehicle(sc.vehicle.model, 0.0, 0.0, max_speed=sc.control.law.max_speed)
+        self.vehicle: Vehicle = open_vehicle(config, session, self.inbox)  # mavlink: waits for feedback
         self.tick = 0
         self.hold_reason: str | None = None
         self._last_status = -1e9
-        self._pub = Publisher(session)
+        self._pub = ExpressPublisher(session)
         self._subs = [
             subscribe(session, state_key(config.fleet, j), Receiver(self.inbox, self._on_state))
             for j in self.core.neighbours
@@ -168,7 +169,10 @@ class AgentRun:
         own = None if snap is None else snap.latest_state(self.cfg.agent)
         x, y = (own.x, own.y) if own is not None else (float(sc.initial[self.core.index, 0]),
                                                           float(sc.initial[self.core.index, 1]))
-        self.vehicle = make_vehicle(sc.vehicle.model, x, y, max_speed=sc.control.law.max_speed)
+        if self.vehicle.source == "model":  # an autopilot's position is its own, never placed
+            self.vehicle = make_vehicle(sc.vehicle.model, x, y, max_speed=sc.control.law.max_speed)
+        else:
+            x, y = self.vehicle.position()
         if snap is not None:
             with self.cond:
                 for st in snap.states:
@@ -210,6 +214,7 @@ class AgentRun:
         self._token.undeclare()
         for sub in self._subs:
             sub.undeclare()
+        self.vehicle.close()
         self._pub.close()
 
     def __enter__(self) -> AgentRun:
@@ -221,7 +226,7 @@ class AgentRun:
     def command(self, tick: int, inputs: Inputs) -> tuple[float, float]:
         """Compute and publish Command(tick) from ``inputs``; returns the velocity to apply."""
         vx, vy, saturated = self.core.velocity(self.vehicle.position(), inputs)
-        self.set_hold(inputs.hold_reason)
+        self.set_hold(inputs.hold_reason or self.vehicle.hold_reason())
         gains_tick = None if inputs.gains is None else inputs.gains.tick
         self.publish_command(tick, vx, vy, saturated=saturated, gains_tick=gains_tick)
         return (0.0, 0.0) if self.hold_reason else (vx, vy)

@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 from agent.errors import AgentConfigError
 from agent.lifecycle import Clocks, Presence, StopFlag, stop_on_signals
 from agent.loops import AgentRun
+from agent.mavlink_vehicle import check_tick_mode
 from protocols.bus import BusConfig, open_session
 from scenario import Scenario
 
@@ -55,6 +56,7 @@ class AgentConfig:
             raise AgentConfigError(f'mode must be "lockstep" or "realtime", found {self.tick_mode!r}')
         if not 0.0 < self.deadline_fraction < 1.0:
             raise AgentConfigError(f"deadline_fraction must be in (0, 1), found {self.deadline_fraction}")
+        check_tick_mode(self.scenario.vehicle.model, self.tick_mode)
         for name in ("republish_s", "status_period_s", "snapshot_timeout_s", "linger_s"):
             if not getattr(self, name) > 0:
                 raise AgentConfigError(f"{name} must be > 0, found {getattr(self, name)!r}")

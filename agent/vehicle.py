@@ -4,9 +4,9 @@ DESIGN.md §2: each agent computes ``u_i(k)`` and "its vehicle moves". The agent
 talks to a :class:`Vehicle`: it reads the position at the start of a tick and applies a
 velocity for one tick period. :class:`KinematicVehicle` is ``z(k+1) = z(k) + dt u(k)``,
 exactly the Euler step of ``formation.simulate.simulate_euler``, so lockstep runs equal
-the in-process reference. A MAVLink vehicle (position from ``agent/<i>/vehicle``
-telemetry published by the bridge, velocity sent by the bridge from ``agent/<i>/cmd``)
-plugs in here later: ``scenario.vehicle.model = "mavlink"``.
+the in-process reference. The MAVLink vehicle (position from ``agent/<i>/vehicle``
+telemetry published by the bridge, velocity sent by the bridge from ``agent/<i>/cmd``),
+``[vehicle] model = "mavlink"``, needs the bus: ``agent.mavlink_vehicle``.
 """
 
 from __future__ import annotations
@@ -18,8 +18,8 @@ from agent.errors import AgentConfigError, VehicleError
 
 __all__ = ["VEHICLE_MODELS", "Vehicle", "KinematicVehicle", "make_vehicle"]
 
-#: Vehicle models the agent can drive today (``[vehicle] model``).
-VEHICLE_MODELS = ("kinematic",)
+#: Vehicle models the agent can drive (``[vehicle] model``); "mavlink": agent.mavlink_vehicle.
+VEHICLE_MODELS = ("kinematic", "mavlink")
 
 
 class Vehicle(Protocol):
@@ -41,6 +41,14 @@ class Vehicle(Protocol):
 
     def apply(self, vx: float, vy: float, *, dt: float) -> None:
         """Fly at ``(vx, vy)`` m/s for ``dt`` s (a model integrates; an autopilot is commanded)."""
+        ...
+
+    def hold_reason(self) -> str | None:
+        """Why the agent must HOLD because of its vehicle (e.g. stale feedback); None if fine."""
+        ...
+
+    def close(self) -> None:
+        """Release what the vehicle holds (subscriptions)."""
         ...
 
 
@@ -82,6 +90,12 @@ class KinematicVehicle:
         self._x = self._x + dt * vx
         self._y = self._y + dt * vy
 
+    def hold_reason(self) -> str | None:
+        return None
+
+    def close(self) -> None:
+        return None
+
 
 def make_vehicle(model: str, x: float, y: float, *, max_speed: float) -> Vehicle:
     """The vehicle for ``[vehicle] model``, starting at ``(x, y)``."""
@@ -89,7 +103,7 @@ def make_vehicle(model: str, x: float, y: float, *, max_speed: float) -> Vehicle
         return KinematicVehicle(x, y, max_speed=max_speed)
     if model == "mavlink":
         raise AgentConfigError(
-            '[vehicle] model "mavlink": the agent has no MAVLink vehicle yet '
-            f"(positions from agent/<i>/vehicle); available: {', '.join(VEHICLE_MODELS)}"
+            '[vehicle] model "mavlink" takes its positions from agent/<i>/vehicle on the bus: '
+            "build it with agent.mavlink_vehicle.open_vehicle"
         )
     raise AgentConfigError(f"[vehicle] model {model!r} unknown; available: {', '.join(VEHICLE_MODELS)}")

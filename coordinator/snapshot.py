@@ -12,7 +12,9 @@ from collections.abc import Callable
 
 import zenoh
 
+from protocols.codec import encode
 from protocols.keys import snapshot_key
+from protocols.messages import Message
 
 __all__ = ["SnapshotStore"]
 
@@ -31,7 +33,7 @@ class SnapshotStore:
         self._status = status
         self._lock = threading.Lock()
         self._states: dict[int, dict[int, tuple[str, bytes]]] = {}
-        self._gains: deque[tuple[str, bytes]] = deque(maxlen=keep)
+        self._gains: deque[tuple[str, Message]] = deque(maxlen=keep)
 
     def add_state(self, agent: int, tick: int, key: str, payload: bytes) -> None:
         with self._lock:
@@ -40,15 +42,17 @@ class SnapshotStore:
             for old in sorted(by_tick)[: -self.keep]:
                 del by_tick[old]
 
-    def add_gains(self, key: str, payload: bytes) -> None:
+    def add_gains(self, key: str, msg: Message) -> None:
+        """Keep a sent Gains (encoded only when a snapshot is asked for)."""
         with self._lock:
-            self._gains.append((key, payload))
+            self._gains.append((key, msg))
 
     def entries(self) -> list[tuple[str, bytes]]:
         """Everything an answer carries: States (by agent, tick), Gains, then the Status."""
         with self._lock:
             out = [kp for a in sorted(self._states) for _, kp in sorted(self._states[a].items())]
-            out.extend(self._gains)
+            gains = list(self._gains)
+        out.extend((key, encode(msg)) for key, msg in gains)
         out.append(self._status())
         return out
 

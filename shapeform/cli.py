@@ -22,6 +22,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "agent",
     "coordinator",
     "localizer",
+    "bridge",
     "up",
     "e4",
     "record",

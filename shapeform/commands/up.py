@@ -12,17 +12,20 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
+from bridge.errors import BridgeError
 from formation import FormationError
 from protocols.bus import BusConfig, open_session
 from protocols.errors import ProtocolError
 from protocols.security import read_password
 from scenario import Scenario, ScenarioError
 from scenario.law import law_for
+from shapeform.commands.bridge import bridge_specs
 from shapeform.commands.common import fleet_from_args
 from shapeform.commands.scenario_args import add_scenario_args, fail, scenario_from_args
 from shapeform.launcher import PHASE_ROUTER, PHASE_SERVICE, ChildSpec, Launcher, LaunchError
@@ -48,6 +51,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--timeout", type=float, help="give up after this many seconds (default 60 + 5 x duration)")
     p.add_argument("--grace", type=float, default=5.0, help="seconds between SIGTERM and SIGKILL (default 5)")
     p.add_argument("--record", type=Path, metavar="RUN.mcap", help="also run the recorder: every bus sample into this MCAP file")
+    p.add_argument("--mavlink", metavar="URL", help="also run the bridge to autopilots at this pymavlink URL (tlog in the run dir)")
     p.set_defaults(func=run)
 
 
@@ -124,6 +128,14 @@ def _results(args: argparse.Namespace, scenario: Scenario, observer: Observer, r
     return metrics
 
 
+def _signal_exit_code(reason: str | None) -> int:
+    """128 + the signal number for "SIGINT"/"SIGTERM" (130/143), else 1."""
+    try:
+        return 128 + int(signal.Signals[reason or ""])
+    except KeyError:
+        return 1
+
+
 def run(args: argparse.Namespace) -> int:
     try:
         scenario = scenario_from_args(args)
@@ -139,6 +151,12 @@ def run(args: argparse.Namespace) -> int:
         specs.append(ChildSpec("recorder", ("record", *scenario_argv(args), "--out", str(args.record), "--connect", endpoint,
                                             "--fleet", fleet), phase=PHASE_SERVICE, ready=r"^recording ", user="recorder",
                                env={} if secure is None else secure.child_env("recorder")))
+    try:  # the bridge (shapeform.commands.bridge): with --mavlink, or for [vehicle] model = "mavlink"
+        specs += bridge_specs(scenario, scenario_argv(args), url=args.mavlink, mode=args.mode or scenario.bus.mode,
+                              bus_args=("--connect", endpoint, "--fleet", fleet), tlog=run_dir / "bridge.tlog",
+                              env={} if secure is None else secure.child_env("bridge"))
+    except BridgeError as exc:
+        return fail(str(exc))
     timeout = args.timeout or 60.0 + 5.0 * scenario.control.duration
     progress = Progress(sys.stderr)
     with progress.signals(), Launcher(run_dir, grace_s=args.grace, before_line=progress.clear) as launcher:
@@ -158,5 +176,5 @@ def run(args: argparse.Namespace) -> int:
         print(f"shapeform up: {problem} (logs in {run_dir})", file=sys.stderr)
     print(json.dumps(metrics) if args.json else format_metrics(metrics, title=f"up {scenario.name} ({metrics['mode']})"))
     if problem:
-        return 130 if progress.stop.is_set() else 1
+        return _signal_exit_code(progress.stop.reason) if progress.stop.is_set() else 1
     return 0

@@ -138,7 +138,7 @@ def test_vehicle_refuses_nonsense(call, match: str) -> None:  # type: ignore[no-
 
 
 def test_unknown_vehicle_models_are_named() -> None:
-    with pytest.raises(AgentConfigError, match='model "mavlink": the agent has no MAVLink vehicle yet'):
+    with pytest.raises(AgentConfigError, match='model "mavlink" takes its positions from agent/<i>/vehicle'):
         make_vehicle("mavlink", 0.0, 0.0, max_speed=1.0)
     with pytest.raises(AgentConfigError, match="model 'boat' unknown; available: kinematic"):
         make_vehicle("boat", 0.0, 0.0, max_speed=1.0)

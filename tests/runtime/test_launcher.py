@@ -3,9 +3,13 @@
 from __future__ import annotations
 
 import argparse
+import re
+import signal as sig
 import stat
+from collections.abc import Callable
 from pathlib import Path
 
+import psutil
 import pytest
 
 from scenario import load_scenario
@@ -13,7 +17,7 @@ from shapeform.commands.scenario_args import overrides_from_args
 from shapeform.commands.up import fleet_specs, register, scenario_argv
 from shapeform.launcher import PHASE_FLEET, PHASE_ROUTER, ChildSpec, Launcher, LaunchError
 from shapeform.secure import LAUNCHER_USER, prepare_secure, runtime_acl
-from tests.helpers import free_port
+from tests.helpers import Child, free_port, shapeform_cmd, wait_until
 from tests.runtime.fleet import SCENARIOS, overrides_of
 
 E1 = SCENARIOS / "paper-e1.toml"
@@ -74,3 +78,18 @@ def test_launcher_reports_a_child_that_dies_before_ready(tmp_path: Path) -> None
             pytest.raises(LaunchError, match=r"router exited with code \d+ before it was ready"):
         launcher.start_all([ChildSpec("router", ("router", "--listen", "nonsense"), phase=PHASE_ROUTER,
                                       ready=r"^router listening on ")])
+
+
+def test_up_stops_every_child_by_pid_on_sigterm(spawn: Callable[..., Child], tmp_path: Path) -> None:
+    up = spawn(shapeform_cmd("up", str(E1), "--mode", "realtime", "--duration", "60", "--run-dir", str(tmp_path),
+                             "--grace", "5"), timeout=90)
+    wait_until(lambda: any("agent-4: starting at tick" in line for line in up.stderr_lines), timeout=60,
+               what="agent-4 to start")
+    pids = [int(m.group(1)) for line in up.stderr_lines if (m := re.search(r"started \S+ \(pid (\d+)\)", line))]
+    assert len(pids) == 6  # router, coordinator, 4 agents
+    up.proc.send_signal(sig.SIGTERM)
+    assert up.proc.wait(timeout=30) == 128 + sig.SIGTERM
+    for pid in pids:
+        assert not psutil.pid_exists(pid) or psutil.Process(pid).status() == psutil.STATUS_ZOMBIE
+    merged = (tmp_path / "up.log").read_text()
+    assert "agent-2: stopping at tick" in merged and "coordinator: stopping at tick" in merged

@@ -1,0 +1,167 @@
+"""The agent's MAVLink vehicle: its position is the autopilot's, as the bridge reports it.
+
+``[vehicle] model = "mavlink"`` (DESIGN.md §2): agent ``i`` reads its position from
+``agent/<i>/vehicle`` (published by ``shapeform bridge`` from GLOBAL_POSITION_INT, local
+NED about the scenario origin: x north, y east) instead of integrating a model; the
+bridge streams its ``agent/<i>/cmd`` to the autopilot, so ``apply`` only remembers the
+velocity. The agent HOLDs (zero velocity, a stated reason) while the feedback is older
+than ``[mavlink] stale_after`` or the bridge says the autopilot's heartbeat is lost.
+
+Realtime only: lockstep waits for every message before the next tick, but an autopilot
+flies on its own clock and cannot be stepped, so lockstep with mavlink vehicles is
+refused (:func:`check_tick_mode`). An agent waits for its first feedback before it
+announces itself (its liveliness token), so the fleet starts from real positions.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Literal
+
+import zenoh
+
+from agent.errors import AgentConfigError, VehicleError
+from agent.lifecycle import StopFlag
+from agent.vehicle import Vehicle, make_vehicle
+from protocols.bus import Received, Receiver, subscribe
+from protocols.codec import Inbox
+from protocols.keys import vehicle_key
+from protocols.messages import Vehicle as VehicleMessage
+
+if TYPE_CHECKING:
+    from agent.process import AgentConfig
+
+__all__ = ["LOCKSTEP_REFUSAL", "Feedback", "MavlinkVehicle", "check_tick_mode", "open_vehicle"]
+
+#: Why a fleet of autopilots cannot run in lockstep.
+LOCKSTEP_REFUSAL = (
+    '[vehicle] model = "mavlink" needs --mode realtime: lockstep waits for every message '
+    "before the next tick, but a real vehicle flies on its own clock and cannot be stepped"
+)
+
+
+def check_tick_mode(model: str, mode: str) -> None:
+    """Refuse lockstep with mavlink vehicles (AgentConfigError with the reason)."""
+    if model == "mavlink" and mode == "lockstep":
+        raise AgentConfigError(LOCKSTEP_REFUSAL)
+
+
+@dataclass(frozen=True)
+class Feedback:
+    """The newest vehicle feedback: position (m, north/east), when it arrived, heartbeat."""
+
+    x: float
+    y: float
+    received: float  # s, the agent's monotonic clock
+    heartbeat_ok: bool
+    sysid: int
+
+
+class MavlinkVehicle:
+    """Position from ``agent/<i>/vehicle``; the command goes out on ``agent/<i>/cmd``."""
+
+    source: Literal["model", "vehicle"] = "vehicle"
+
+    def __init__(self, agent: int, *, stale_after: float, placeholder: tuple[float, float],
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        if not (math.isfinite(stale_after) and stale_after > 0):
+            raise VehicleError(f"stale_after must be a positive number of s, found {stale_after!r}")
+        self.agent = agent
+        self.placeholder = (float(placeholder[0]), float(placeholder[1]))
+        self.stale_after = float(stale_after)
+        self.clock = clock
+        self.received = 0
+        self._cond = threading.Condition()
+        self._last: Feedback | None = None
+        self._v = (0.0, 0.0)
+        self._sub: zenoh.Subscriber[None] | None = None
+
+    def subscribe(self, session: zenoh.Session, inbox: Inbox, *, fleet: str) -> None:
+        """Listen on ``agent/<i>/vehicle`` (through ``inbox``: foreign or forged dropped)."""
+        self._sub = subscribe(session, vehicle_key(fleet, self.agent),
+                              Receiver(inbox, self.on_message))
+
+    def on_message(self, rx: Received) -> None:
+        """A validated message (zenoh's thread)."""
+        msg = rx.msg
+        if isinstance(msg, VehicleMessage) and msg.agent == self.agent:
+            self.update(msg.x, msg.y, heartbeat_ok=msg.heartbeat_ok, sysid=msg.sysid)
+
+    def update(self, x: float, y: float, *, heartbeat_ok: bool, sysid: int) -> None:
+        with self._cond:
+            self._last = Feedback(float(x), float(y), self.clock(), bool(heartbeat_ok), sysid)
+            self.received += 1
+            self._cond.notify_all()
+
+    def wait_first(self, *, timeout: float, stop: StopFlag) -> bool:
+        """Block until the first feedback (True), or ``timeout`` s or a stop (False)."""
+        deadline = self.clock() + timeout
+        with self._cond:
+            while self._last is None and not stop.is_set():
+                left = deadline - self.clock()
+                if left <= 0:
+                    return False
+                self._cond.wait(min(left, 0.1))
+            return self._last is not None
+
+    def position(self) -> tuple[float, float]:
+        """The newest reported position; ``placeholder`` before any (the agent holds then)."""
+        with self._cond:
+            if self._last is None:
+                return self.placeholder
+            return self._last.x, self._last.y
+
+    def velocity(self) -> tuple[float, float]:
+        """The velocity last commanded (the autopilot's own is in agent/<i>/vehicle)."""
+        return self._v
+
+    def apply(self, vx: float, vy: float, *, dt: float) -> None:
+        """Remember the command: the bridge streams it from ``agent/<i>/cmd``."""
+        if not (math.isfinite(vx) and math.isfinite(vy)):
+            raise VehicleError(f"velocity must be finite, found ({vx!r}, {vy!r})")
+        self._v = (float(vx), float(vy))
+
+    def hold_reason(self) -> str | None:
+        """Why the agent must hold: no, stale, or heartbeat-lost feedback; None when fresh."""
+        with self._cond:
+            last = self._last
+        if last is None:
+            return f"no vehicle feedback on agent/{self.agent}/vehicle yet"
+        age = self.clock() - last.received
+        if age > self.stale_after:
+            return f"vehicle feedback is {age:.2f} s old (stale after {self.stale_after:g} s)"
+        if not last.heartbeat_ok:
+            return f"autopilot heartbeat lost (sysid {last.sysid}), says the bridge"
+        return None
+
+    def close(self) -> None:
+        if self._sub is not None:
+            self._sub.undeclare()
+            self._sub = None
+
+
+def open_vehicle(config: AgentConfig, session: zenoh.Session, inbox: Inbox) -> Vehicle:
+    """The agent's vehicle: the kinematic model at (0, 0) (placed later by ``resume_from``),
+    or a MavlinkVehicle once its first feedback arrived (VehicleError after
+    ``startup_timeout_s`` without one; a stop request ends the wait early)."""
+    sc = config.scenario
+    if sc.vehicle.model != "mavlink":
+        return make_vehicle(sc.vehicle.model, 0.0, 0.0, max_speed=sc.control.law.max_speed)
+    check_tick_mode(sc.vehicle.model, config.tick_mode)
+    start = sc.initial[config.agent - 1]
+    vehicle = MavlinkVehicle(config.agent, stale_after=sc.mavlink.stale_after,
+                             placeholder=(float(start[0]), float(start[1])),
+                             clock=config.clocks.monotonic)
+    vehicle.subscribe(session, inbox, fleet=config.fleet)
+    if not vehicle.wait_first(timeout=config.startup_timeout_s, stop=config.stop) \
+            and not config.stop.is_set():
+        vehicle.close()
+        raise VehicleError(
+            f"agent-{config.agent}: no feedback on {vehicle_key(config.fleet, config.agent)} "
+            f"within {config.startup_timeout_s:g} s: is `shapeform bridge` running, and is "
+            f"the autopilot with sysid of agent {config.agent} reporting its position?")
+    return vehicle

@@ -1,0 +1,186 @@
+"""The bridge's bus side: Commands in; Setpoints, Vehicles and Status out (DESIGN.md §2).
+
+``BridgeBus`` glues a running ``BridgeCore`` to Zenoh:
+
+* ``agent/*/cmd`` -> ``core.set_command`` (receive time on the bridge's clock). Every
+  payload goes through ``protocols.codec.Inbox``: malformed, non-finite, foreign, forged
+  and out-of-order commands are dropped and counted, never raised.
+* every setpoint sent -> ``bridge/<i>/setpoint`` (the decoded SET_POSITION_TARGET_LOCAL_NED
+  fields; ``stale`` when zero velocity replaced a missing or stale command);
+* every GLOBAL_POSITION_INT -> ``agent/<i>/vehicle`` (local NED about the scenario origin:
+  x north, y east, z down); when a vehicle's heartbeat is lost its last position is sent
+  again with ``heartbeat_ok = false``, so that its agent holds;
+* every bridge event -> a ``Status`` on ``bridge/status`` (``extra.event`` names its kind),
+  and a periodic ``Status`` with the counters.
+
+Header ticks: the newest command tick of the agent (0 before one), so that they never go
+down on a key. Publishing never blocks (congestion control DROP) and never raises into
+the runner: the MAVLink stream must not stall on the bus.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+import zenoh
+
+from bridge.core import STOPPING, BridgeCore, BridgeEvent, SentSetpoint, VehicleReport
+from bridge.failsafe import HoldReason
+from bridge.packets import FRAME_LOCAL_NED, TYPE_MASK_VELOCITY
+from bridge.runner import RunnerHooks
+from protocols.bus import Publisher, Received, Receiver, subscribe
+from protocols.codec import Inbox, Stamper
+from protocols.errors import MessageError
+from protocols.keys import all_agents_wildcard, bridge_status_key, setpoint_key, vehicle_key
+from protocols.messages import Command, Setpoint, Status, Vehicle
+
+__all__ = ["SENDER", "STALE_HOLDS", "BridgeBus", "setpoint_fields", "vehicle_fields"]
+
+SENDER = "bridge"
+#: Hold reasons published as ``Setpoint.stale`` (zero velocity instead of a command).
+STALE_HOLDS = (HoldReason.NO_COMMAND, HoldReason.STALE, STOPPING)
+_WARN_EVENTS = ("stale-command", "no-command", "heartbeat-lost", "rejected-command",
+                "unknown-sysid", "arm-and-fly-warning", "arm-and-fly-error")
+_TEXT = 256  # longest Text field of protocols.messages
+_log = logging.getLogger("bridge")
+
+
+def setpoint_fields(sent: SentSetpoint) -> dict[str, Any]:
+    """The body of the ``Setpoint`` message describing one sent setpoint."""
+    stale = sent.hold in STALE_HOLDS
+    return {"agent": sent.agent, "sysid": sent.sysid, "vx": sent.vx, "vy": sent.vy,
+            "vz": sent.vz, "type_mask": TYPE_MASK_VELOCITY, "frame": FRAME_LOCAL_NED,
+            "stale": stale, "reason": sent.detail[:_TEXT] if stale else None}
+
+
+def vehicle_fields(report: VehicleReport, *, heartbeat_ok: bool | None = None) -> dict[str, Any]:
+    """The body of the ``Vehicle`` message of one report (``heartbeat_ok`` overrides it)."""
+    return {"agent": report.agent, "sysid": report.sysid, "x": report.x, "y": report.y,
+            "z": report.z, "vx": report.vx, "vy": report.vy, "vz": report.vz,
+            "lat_deg": report.lat_deg, "lon_deg": report.lon_deg, "alt_m": report.alt_m,
+            "heartbeat_ok": report.heartbeat_ok if heartbeat_ok is None else heartbeat_ok}
+
+
+class BridgeBus:
+    """Subscriptions and publications of one bridge process; a ``with`` block."""
+
+    def __init__(self, core: BridgeCore, session: zenoh.Session, publisher: Publisher, *,
+                 fleet: str, scenario_hash: str, n_agents: int, status_period_s: float = 1.0,
+                 clock: Callable[[], float] = time.monotonic,
+                 wall_ns: Callable[[], int] = time.time_ns) -> None:
+        self.core = core
+        self.fleet = fleet
+        self.clock = clock
+        self.status_period_s = status_period_s
+        self.inbox = Inbox(fleet, scenario_hash, n_agents=n_agents, clock=clock)
+        self.stamper = Stamper(SENDER, scenario_hash, clock_ns=wall_ns)
+        self.publish_errors = 0
+        self._pub = publisher
+        self._lock = threading.Lock()
+        self._ticks: dict[int, int] = {}  # newest command tick per agent
+        self._holds: dict[int, str] = {}  # agent -> why it streams zero velocity now
+        self._lost: dict[int, str] = {}  # agent -> heartbeat-lost message
+        self._next_status = clock()
+        self._status_key = bridge_status_key(fleet)
+        self._sub = subscribe(session, all_agents_wildcard(fleet, "cmd"),
+                              Receiver(self.inbox, self._on_command, clock_ns=wall_ns))
+
+    # ---- in ------------------------------------------------------------------------
+    def _on_command(self, rx: Received) -> None:
+        msg = rx.msg
+        if not isinstance(msg, Command):
+            return
+        with self._lock:
+            self._ticks[msg.agent] = max(msg.tick, self._ticks.get(msg.agent, 0))
+        self.core.set_command(msg.agent, msg.vx, msg.vy, self.clock())
+
+    # ---- out -----------------------------------------------------------------------
+    def hooks(self) -> RunnerHooks:
+        return RunnerHooks(on_setpoint=self.on_setpoint, on_report=self.on_report,
+                           on_event=self.on_event)
+
+    def on_setpoint(self, sent: SentSetpoint) -> None:
+        with self._lock:
+            if sent.hold in STALE_HOLDS:
+                self._holds[sent.agent] = sent.detail
+            else:
+                self._holds.pop(sent.agent, None)
+        key = setpoint_key(self.fleet, sent.agent)
+        self._put(key, Setpoint, self._tick(sent.agent), setpoint_fields(sent))
+
+    def on_report(self, report: VehicleReport, *, heartbeat_ok: bool | None = None) -> None:
+        key = vehicle_key(self.fleet, report.agent)
+        self._put(key, Vehicle, self._tick(report.agent),
+                  vehicle_fields(report, heartbeat_ok=heartbeat_ok))
+
+    def on_event(self, event: BridgeEvent) -> None:
+        level = logging.WARNING if event.kind in _WARN_EVENTS else logging.INFO
+        _log.log(level, "%s: %s", event.kind, event.message)
+        if event.agent is not None:
+            with self._lock:
+                if event.kind == "heartbeat-lost":
+                    self._lost[event.agent] = event.message
+                elif event.kind == "heartbeat-ok":
+                    self._lost.pop(event.agent, None)
+            if event.kind == "heartbeat-lost":
+                last = self.core.reports().get(event.agent)
+                if last is not None:  # tell the agent now, not only by silence
+                    self.on_report(last, heartbeat_ok=False)
+        extra: dict[str, float | int | str] = {"event": event.kind, "agent": event.agent or 0,
+                                               "sysid": event.sysid or 0}
+        self.status(self.state()[0], reason=event.message, extra=extra)
+
+    def state(self) -> tuple[str, str | None]:
+        """("error" | "hold" | "running", reason): a vehicle lost beats a command hold."""
+        with self._lock:
+            if self._lost:
+                return "error", "; ".join(self._lost[a] for a in sorted(self._lost))
+            if self._holds:
+                return "hold", "; ".join(self._holds[a] for a in sorted(self._holds))
+        return "running", None
+
+    def maybe_status(self) -> None:
+        """The periodic Status (counters, rejects), every ``status_period_s``."""
+        now = self.clock()
+        if now < self._next_status:
+            return
+        self._next_status = now + self.status_period_s
+        state, reason = self.state()
+        self.status(state, reason=reason)
+
+    def status(self, state: str, *, reason: str | None = None,
+               extra: dict[str, float | int | str] | None = None) -> None:
+        figures: dict[str, float | int | str] = dict(self.core.counters())
+        figures["publish_errors"] = self.publish_errors
+        figures.update(extra or {})
+        with self._lock:
+            tick = max(self._ticks.values(), default=0)
+        body = {"state": state, "reason": None if reason is None else reason[:_TEXT],
+                "rejected": self.inbox.counts(), "extra": figures}
+        self._put(self._status_key, Status, tick, body)
+
+    def _tick(self, agent: int) -> int:
+        with self._lock:
+            return self._ticks.get(agent, 0)
+
+    def _put(self, key: str, msg_type: type[Setpoint | Vehicle | Status], tick: int,
+             body: dict[str, Any]) -> None:
+        try:
+            self._pub.put(key, self.stamper.make(msg_type, key=key, tick=tick, **body))
+        except (MessageError, zenoh.ZError) as exc:  # never into the MAVLink loop
+            self.publish_errors += 1
+            if self.publish_errors <= 10:
+                _log.warning("not published on %s: %s", key, exc)
+
+    def close(self) -> None:
+        self._sub.undeclare()
+
+    def __enter__(self) -> BridgeBus:
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self.close()

@@ -1,0 +1,158 @@
+"""``shapeform bridge``: the agents' commands to autopilots over MAVLink, as its own process.
+
+DESIGN.md §2 ("bridge") and §3 ("MAVLink"). One loop thread runs ``BridgeRunner``: it
+streams every agent's newest command as SET_POSITION_TARGET_LOCAL_NED (velocity only,
+type_mask 3527, MAV_FRAME_LOCAL_NED, ``vz = 0``) at ``setpoint_hz``, zero velocity when a
+command is missing or older than ``stale_after`` (never silence), heartbeats at 1 Hz, and
+reads telemetry back. ``bridge.bus.BridgeBus`` moves commands in and setpoints, vehicle
+positions and Status out. Presence: the liveliness token ``alive/bridge``. SIGTERM/SIGINT
+send one zero-velocity setpoint to every vehicle, publish a last Status and close the
+links, the tlog and the session.
+"""
+
+from __future__ import annotations
+
+import logging
+import signal
+import threading
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager, nullcontext
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+from bridge.bus import SENDER, BridgeBus
+from bridge.config import BridgeConfig
+from bridge.core import BridgeCore
+from bridge.errors import BridgeConfigError
+from bridge.link import LinkSet, TlogWriter
+from bridge.runner import BridgeRunner
+from protocols.bus import BusConfig, Publisher, declare_liveliness, open_session
+from scenario import Scenario
+
+__all__ = ["READY_LINE", "BridgeProcessConfig", "bridge_config_for", "main"]
+
+#: Printed on stdout once the links are open, the session subscribed and present.
+READY_LINE = "bridge ready"
+_log = logging.getLogger("bridge")
+
+
+def bridge_config_for(scenario: Scenario, *, url: str | None = None,
+                      **options: object) -> BridgeConfig:
+    """The BridgeConfig of a scenario: its ``[mavlink]`` table, ``max_speed`` from
+    ``[control]``; ``url`` (``--mavlink``) beats the table's ``url`` and ``endpoints``."""
+    return BridgeConfig.from_table(scenario.mavlink, n_agents=scenario.n,
+                                   max_speed=scenario.control.law.max_speed, url=url, **options)
+
+
+@dataclass(frozen=True, kw_only=True)
+class BridgeProcessConfig:
+    """Everything the bridge process needs (built by the CLI, or by tests directly).
+
+    ``clock`` is monotonic seconds (the core's clock: command ages, rates), ``wall_ns``
+    ns since the Unix epoch (message headers, the tlog uses the wall clock itself).
+    """
+
+    scenario: Scenario
+    bus: BusConfig
+    fleet: str
+    bridge: BridgeConfig
+    arm_and_fly: bool = False
+    tlog_path: Path | None = None
+    status_period_s: float = 1.0
+    connect_retry_s: float = 10.0
+    clock: Callable[[], float] = time.monotonic
+    wall_ns: Callable[[], int] = time.time_ns
+    stop: threading.Event = field(default_factory=threading.Event)
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.status_period_s, int | float) and 0 < self.status_period_s < 1e9):
+            raise BridgeConfigError(
+                f"status_period_s must be a finite number > 0 s, found {self.status_period_s!r}")
+        expected = tuple(range(1, self.scenario.n + 1))
+        if self.bridge.agents != expected:
+            raise BridgeConfigError(
+                f"the bridge drives agents {list(self.bridge.agents)}, but the scenario "
+                f"{self.scenario.name!r} has agents {list(expected)}")
+
+
+@contextmanager
+def stop_on_signals(stop: threading.Event) -> Iterator[threading.Event]:
+    """Within the block SIGTERM and SIGINT set ``stop`` (main thread only; else a no-op)."""
+    previous: dict[int, Any] = {}
+    if threading.current_thread() is threading.main_thread():
+
+        def on_signal(signum: int, _frame: FrameType | None) -> None:
+            stop.set()
+
+        for signum in (signal.SIGTERM, signal.SIGINT):
+            previous[signum] = signal.signal(signum, on_signal)
+    try:
+        yield stop
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+
+
+def _describe(config: BridgeProcessConfig) -> str:
+    cfg = config.bridge
+    links = ", ".join(cfg.unique_endpoints)
+    return (f"{READY_LINE}: {len(cfg.agents)} agents (sysids {list(cfg.sysids)}) over {links}; "
+            f"setpoints at {cfg.setpoint_hz:g} Hz, zero velocity after {cfg.stale_after:g} s "
+            f"without a command; fleet {config.fleet!r}"
+            + (" (arm-and-fly)" if config.arm_and_fly else ""))
+
+
+def _loop(config: BridgeProcessConfig, runner: BridgeRunner, glue: BridgeBus) -> None:
+    while not config.stop.is_set():
+        runner.run_once()
+        glue.maybe_status()
+
+
+def _last_words(runner: BridgeRunner, glue: BridgeBus) -> None:
+    """Zero velocity to every vehicle (written to the links and the tlog), a last Status."""
+    out = runner.core.final_zero(runner.clock())
+    for packet in out.packets:
+        runner.links.write(packet.endpoint, packet.data)
+    if runner.tlog is not None:
+        runner.tlog.write_all(p.data for p in out.packets)
+    for sent in out.setpoints:
+        glue.on_setpoint(sent)
+    glue.status("stopping", reason="stop requested: zero velocity sent to every vehicle")
+
+
+def main(config: BridgeProcessConfig) -> int:
+    """Run the bridge until SIGTERM/SIGINT (or ``config.stop``); 0 on a clean stop.
+
+    Raises ``bridge.link.LinkError`` when a link cannot be opened and
+    ``protocols.errors.BusOpenError`` when no session can be opened.
+    """
+    cfg = config.bridge
+    core = BridgeCore(cfg, arm_and_fly=config.arm_and_fly)
+    tlog = TlogWriter(config.tlog_path) if config.tlog_path is not None else None
+    with stop_on_signals(config.stop), (tlog or nullcontext()), \
+            LinkSet(cfg.unique_endpoints, source_system=cfg.own_sysid,
+                    source_component=cfg.own_compid) as links, \
+            open_session(config.bus, retry_s=config.connect_retry_s) as session, \
+            Publisher(session, block=False) as publisher, \
+            BridgeBus(core, session, publisher, fleet=config.fleet,
+                      scenario_hash=config.scenario.hash, n_agents=config.scenario.n,
+                      status_period_s=config.status_period_s, clock=config.clock,
+                      wall_ns=config.wall_ns) as glue, \
+            declare_liveliness(session, config.fleet, SENDER):
+        runner = BridgeRunner(core, links, tlog=tlog, hooks=glue.hooks(), clock=config.clock)
+        glue.status("starting")
+        print(_describe(config), flush=True)
+        try:
+            _loop(config, runner, glue)
+        finally:
+            _last_words(runner, glue)
+        counters = core.counters()
+        _log.info("bridge stopped: %d setpoints (%d zero-velocity holds), %d heartbeats sent; "
+                  "%d commands accepted, %d rejected by the core, bus rejects %s",
+                  counters["setpoints_sent"], counters["hold_setpoints"],
+                  counters["heartbeats_sent"], counters["commands_accepted"],
+                  counters["commands_rejected"], glue.inbox.counts() or "none")
+    return 0

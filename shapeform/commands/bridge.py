@@ -1,0 +1,105 @@
+"""``shapeform bridge SCENARIO``: the MAVLink bridge process (DESIGN.md §2, §3 "MAVLink").
+
+The defaults come from the scenario's ``[mavlink]`` table; ``--mavlink URL`` beats its
+``url`` and ``endpoints``. ``--check`` validates the arguments, the scenario, the bridge
+configuration and the bus options, prints ``ok: bridge <scenario> <hash>`` and exits 0
+without opening a link or a session. ``bridge_specs`` is the launcher's child spec
+(``shapeform up --mavlink URL``, or a scenario whose ``[vehicle] model`` is "mavlink").
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from pathlib import Path
+
+from agent.mavlink_vehicle import LOCKSTEP_REFUSAL
+from bridge.errors import BridgeConfigError, BridgeError
+from bridge.process import READY_LINE, BridgeProcessConfig, bridge_config_for, main
+from formation import FormationError
+from protocols.errors import ProtocolError
+from scenario import Scenario, ScenarioError
+from shapeform.commands.check import add_check_arg, run_check
+from shapeform.commands.common import add_bus_args, bus_config_from_args, fleet_from_args
+from shapeform.commands.scenario_args import add_scenario_args, fail, scenario_from_args
+from shapeform.launcher import PHASE_SERVICE, ChildSpec
+
+__all__ = ["register", "run", "config_from_args", "bridge_specs", "LOCKSTEP_REFUSAL"]
+
+_ABOUT = (
+    "Subscribe to agent/*/cmd; stream each agent's newest command to its autopilot as "
+    "SET_POSITION_TARGET_LOCAL_NED (MAV_FRAME_LOCAL_NED, velocity only: type_mask 3527, "
+    "vz = 0) at [mavlink] setpoint_hz, zero velocity when the command is missing or older "
+    "than stale_after; heartbeats at 1 Hz; publish bridge/<i>/setpoint, agent/<i>/vehicle "
+    "(local NED about [mavlink] origin) and bridge/status."
+)
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    """Add the ``bridge`` subcommand."""
+    p = sub.add_parser("bridge", help="stream the agents' commands to autopilots over MAVLink",
+                       description=_ABOUT)
+    add_scenario_args(p, mode=True)
+    p.add_argument("--mavlink", metavar="URL",
+                   help="pymavlink connection string for the whole fleet, e.g. "
+                   "udpout:127.0.0.1:14550, udpin:0.0.0.0:14550, tcp:127.0.0.1:5760 "
+                   "(beats [mavlink] url and endpoints)")
+    p.add_argument("--arm-and-fly", dest="arm_and_fly", action="store_true",
+                   help="set GUIDED/OFFBOARD, arm and take off to [mavlink] altitude first")
+    p.add_argument("--tlog", type=Path, metavar="PATH",
+                   help="record every MAVLink packet, both directions, as a .tlog")
+    p.add_argument("--status-period", dest="status_period", type=float, default=1.0,
+                   metavar="S", help="publish a Status with the counters this often (default 1 s)")
+    add_check_arg(p)
+    add_bus_args(p)
+    p.set_defaults(func=run)
+
+
+def config_from_args(args: argparse.Namespace) -> BridgeProcessConfig:
+    """The process config; raises ScenarioError, ProtocolError or BridgeError (ValueErrors)."""
+    scenario = scenario_from_args(args)
+    return BridgeProcessConfig(
+        scenario=scenario, fleet=fleet_from_args(args, scenario_name=scenario.name),
+        bus=bus_config_from_args(args, default_user="bridge"),
+        bridge=bridge_config_for(scenario, url=args.mavlink), arm_and_fly=args.arm_and_fly,
+        tlog_path=args.tlog, status_period_s=args.status_period,
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    """0 on a clean stop (or a passed ``--check``), 2 on bad arguments, 1 on a failed link."""
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(message)s")
+    try:
+        config = config_from_args(args)
+        config.bus.to_zenoh_config()
+    except (ScenarioError, FormationError, ProtocolError, BridgeConfigError) as exc:
+        return fail(str(exc))
+    if args.check:
+        return run_check(args, role="bridge", scenario=config.scenario, bus=config.bus)
+    try:
+        return main(config)
+    except (ProtocolError, BridgeError, OSError) as exc:
+        print(f"shapeform: error: bridge: {exc}", file=sys.stderr, flush=True)
+        return 1
+
+
+def bridge_specs(scenario: Scenario, scenario_args: tuple[str, ...], *, url: str | None,
+                 mode: str, bus_args: tuple[str, ...], env: dict[str, str],
+                 tlog: Path | None) -> list[ChildSpec]:
+    """The bridge child of ``shapeform up``: none unless ``--mavlink`` or mavlink vehicles.
+
+    Raises BridgeConfigError for mavlink vehicles in lockstep or a fleet without a link
+    (checked here, before any process starts).
+    """
+    mavlink_vehicles = scenario.vehicle.model == "mavlink"
+    if url is None and not mavlink_vehicles:
+        return []
+    if mavlink_vehicles and mode == "lockstep":
+        raise BridgeConfigError(LOCKSTEP_REFUSAL)
+    bridge_config_for(scenario, url=url)  # the same errors the child would print
+    args = ["bridge", *scenario_args, *bus_args]
+    args += ["--mavlink", url] if url is not None else []
+    args += ["--tlog", str(tlog)] if tlog is not None else []
+    return [ChildSpec("bridge", tuple(args), phase=PHASE_SERVICE, env=env,
+                      ready=f"^{READY_LINE}", user="bridge")]

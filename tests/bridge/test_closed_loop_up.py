@@ -1,0 +1,73 @@
+"""Closed loop through the FAKE autopilot: ``[vehicle] model = "mavlink"`` converges.
+
+``bridge.fake_autopilot`` (a fake: single integrators answering MAVLink, not SITL) runs as
+a subprocess on an ephemeral UDP port with sysids 1..4, each home 30 m north and 20 m west
+of the scenario's initial position about the ``[mavlink]`` origin. A copy of paper-e1
+says ``[vehicle] model = "mavlink"`` and ``[mavlink] url``; ``shapeform up --mode realtime``
+starts the bridge; every agent's position is the fake autopilot's, through the bridge.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from bridge.geodetic import GeoPoint, ned_to_geodetic
+from scenario import Scenario, load_scenario
+from shapeform.reference import reference_run
+from tests.helpers import PYTHON, REPO, Child, shapeform_cmd
+
+E1 = REPO / "scenarios" / "paper-e1.toml"
+DURATION = 8.0
+OFFSET = np.array([30.0, -20.0])  # m, north and east of the scenario's initial positions
+SHAPE_TOL = 1e-4  # measured: ~1e-6 after 8 s (positions from LOCAL_POSITION_NED)
+#: Measured ~7 %: the loop delay (20 Hz telemetry and setpoints, ~60 ms) against the
+#: fastest mode of E1 (~0.15 s) changes the path, and the final scale depends on the path.
+SCALE_TOL = 0.15
+
+
+def _homes(scenario: Scenario) -> list[str]:
+    origin = GeoPoint(*scenario.mavlink.origin)
+    args = []
+    for i, (x, y) in enumerate(scenario.initial + OFFSET, start=1):
+        p = ned_to_geodetic(float(x), float(y), 0.0, origin=origin)
+        args += ["--home", f"{i}={p.lat_deg!r},{p.lon_deg!r},{p.alt_m!r}"]
+    return args
+
+
+def _start_fake_autopilot(spawn: Callable[..., Child], scenario: Scenario) -> str:
+    """The FAKE autopilot as a script; returns the --mavlink URL it printed."""
+    sysids = ",".join(str(i) for i in range(1, scenario.n + 1))
+    fake = spawn([PYTHON, "-m", "bridge.fake_autopilot", "--listen", "udp:127.0.0.1:0",
+                  "--sysids", sysids, *_homes(scenario), "--lifetime", "120"], timeout=130)
+    return fake.wait_for_line(r"--mavlink (udpout:127\.0\.0\.1:\d+)", timeout=30).group(1)
+
+
+@pytest.mark.slow
+def test_mavlink_vehicles_converge_through_the_bridge_and_a_fake_autopilot(
+        spawn: Callable[..., Child], tmp_path: Path) -> None:
+    url = _start_fake_autopilot(spawn, load_scenario(E1))
+    path = tmp_path / "e1-mavlink.toml"
+    path.write_text(E1.read_text() + f'\n[vehicle]\nmodel = "mavlink"\n\n[mavlink]\nurl = "{url}"\n')
+    run_dir = tmp_path / "run"
+    up = spawn(shapeform_cmd("up", str(path), "--mode", "realtime", "--duration", str(DURATION),
+                             "--json", "--run-dir", str(run_dir)), timeout=150)
+    code = up.proc.wait(timeout=140)
+    assert code == 0, "\n".join(up.stderr_lines[-40:])
+    metrics = json.loads(up.stdout_lines[-1])
+    assert metrics["children"]["bridge"] == 0
+    assert metrics["shape_error"] < SHAPE_TOL and metrics["converged"] is True
+
+    scenario = load_scenario(path, overrides={"mode": "realtime", "duration": DURATION})
+    _, _, reference = reference_run(scenario, integrator="ode")
+    assert abs(metrics["final_scale"] / reference["final_scale"] - 1) < SCALE_TOL
+    z = np.array(json.loads((run_dir / "trajectory.json").read_text())["z"])
+    # where the autopilots are, not where a kinematic model would start: homes + offset
+    np.testing.assert_allclose(z[0], scenario.initial + OFFSET, atol=0.01)
+    np.testing.assert_allclose(z[-1], np.array(reference["final_positions"]) + OFFSET, atol=0.1)
+    log = (run_dir / "logs" / "bridge.log").read_text()
+    assert log.count("ekf-origin") == scenario.n, "positions from LOCAL_POSITION_NED"
