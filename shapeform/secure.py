@@ -4,9 +4,8 @@ DESIGN.md §2 (security). ``RUN_DIR/credentials`` is the router's usrpwd diction
 0600, never logged); each child gets its own user and a password *file*
 (``RUN_DIR/secrets/<user>``, mode 0600) through ``SHAPEFORM_ZENOH_USER`` and
 ``SHAPEFORM_ZENOH_PASSWORD_FILE`` — never on the command line. The ACL is
-``protocols.security.acl_config`` plus the rules the coordinator's snapshot queryable
-needs (protocols names them), egress of declarations (see :func:`runtime_acl`) and a
-read-only ``launcher`` user for the launcher's own observer session.
+``protocols.security.acl_config`` with one extra read-only user, ``launcher``, for the
+launcher's own observer session.
 """
 
 from __future__ import annotations
@@ -27,23 +26,8 @@ LAUNCHER_USER = "launcher"
 
 
 def runtime_acl(fleet: str, n_agents: int) -> dict[str, Any]:
-    """``acl_config(fleet, n)`` plus a read-only ``launcher`` user (the observer session), and
-    egress of subscriber/queryable declarations to every user.
-
-    Without that egress a declared publisher never learns that anyone subscribes, and
-    zenoh 1.10.2 then drops every put after the first at the sender (checked on a real
-    router: one State in five arrived). TODO(protocols): move the rule into acl_config.
-    """
-    acl = acl_config(fleet, n_agents)
-    acl["rules"].append({"id": "learn-declarations", "permission": "allow", "flows": ["egress"],
-                         "messages": ["declare_subscriber", "declare_queryable"],
-                         "key_exprs": [f"shapeform/{fleet}/**"]})
-    for policy in acl["policies"]:
-        policy["rules"].append("learn-declarations")
-    acl["subjects"].append({"id": f"user-{LAUNCHER_USER}", "usernames": [LAUNCHER_USER]})
-    acl["policies"].append({"id": f"policy-{LAUNCHER_USER}", "rules": ["subscribe", "receive"],
-                            "subjects": [f"user-{LAUNCHER_USER}"]})
-    return acl
+    """The scenario's ACL (``protocols.security.acl_config``) with the read-only ``launcher``."""
+    return acl_config(fleet, n_agents, readers=[LAUNCHER_USER])
 
 
 @dataclass(frozen=True)
@@ -74,8 +58,7 @@ def _write_private(path: Path, text: str) -> None:
 
 def prepare_secure(run_dir: Path, *, fleet: str, n_agents: int) -> SecureRun:
     """Write the credentials, one password file per user, and the router's ACL config."""
-    creds = generate_credentials(n_agents)
-    creds[LAUNCHER_USER] = generate_credentials(1)["agent-1"]
+    creds = generate_credentials(n_agents, extra_users=[LAUNCHER_USER])
     credentials = write_credentials(run_dir / "credentials", creds)
     secrets_dir = run_dir / "secrets"
     secrets_dir.mkdir(mode=0o700, exist_ok=True)
