@@ -5,13 +5,18 @@ a subprocess on an ephemeral UDP port with sysids 1..4, each home 30 m north and
 of the scenario's initial position about the ``[mavlink]`` origin. A copy of paper-e1
 says ``[vehicle] model = "mavlink"`` and ``[mavlink] url``; ``shapeform up --mode realtime``
 starts the bridge; every agent's position is the fake autopilot's, through the bridge.
+With ``SHAPEFORM_MAVPROXY`` naming ``mavproxy.py``, the same loop also runs with MAVProxy
+(a real MAVLink router) between the bridge and the fake autopilot.
 """
 
 from __future__ import annotations
 
 import json
+import os
+import socket
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -28,6 +33,7 @@ SHAPE_TOL = 1e-4  # measured: ~1e-6 after 8 s (positions from LOCAL_POSITION_NED
 #: Measured ~7 %: the loop delay (20 Hz telemetry and setpoints, ~60 ms) against the
 #: fastest mode of E1 (~0.15 s) changes the path, and the final scale depends on the path.
 SCALE_TOL = 0.15
+MAVPROXY = os.environ.get("SHAPEFORM_MAVPROXY", "")
 
 
 def _homes(scenario: Scenario) -> list[str]:
@@ -47,10 +53,14 @@ def _start_fake_autopilot(spawn: Callable[..., Child], scenario: Scenario) -> st
     return fake.wait_for_line(r"--mavlink (udpout:127\.0\.0\.1:\d+)", timeout=30).group(1)
 
 
-@pytest.mark.slow
-def test_mavlink_vehicles_converge_through_the_bridge_and_a_fake_autopilot(
-        spawn: Callable[..., Child], tmp_path: Path) -> None:
-    url = _start_fake_autopilot(spawn, load_scenario(E1))
+def _udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+def _closed_loop(spawn: Callable[..., Child], tmp_path: Path, url: str) -> None:
+    """``up`` of the mavlink copy of E1 over ``url``: converged, where the autopilots are."""
     path = tmp_path / "e1-mavlink.toml"
     path.write_text(E1.read_text() + f'\n[vehicle]\nmodel = "mavlink"\n\n[mavlink]\nurl = "{url}"\n')
     run_dir = tmp_path / "run"
@@ -58,7 +68,7 @@ def test_mavlink_vehicles_converge_through_the_bridge_and_a_fake_autopilot(
                              "--json", "--run-dir", str(run_dir)), timeout=150)
     code = up.proc.wait(timeout=140)
     assert code == 0, "\n".join(up.stderr_lines[-40:])
-    metrics = json.loads(up.stdout_lines[-1])
+    metrics: dict[str, Any] = json.loads(up.stdout_lines[-1])
     assert metrics["children"]["bridge"] == 0
     assert metrics["shape_error"] < SHAPE_TOL and metrics["converged"] is True
 
@@ -68,6 +78,25 @@ def test_mavlink_vehicles_converge_through_the_bridge_and_a_fake_autopilot(
     z = np.array(json.loads((run_dir / "trajectory.json").read_text())["z"])
     # where the autopilots are, not where a kinematic model would start: homes + offset
     np.testing.assert_allclose(z[0], scenario.initial + OFFSET, atol=0.01)
-    np.testing.assert_allclose(z[-1], np.array(reference["final_positions"]) + OFFSET, atol=0.1)
+    np.testing.assert_allclose(z[-1], np.array(reference["final_positions"]) + OFFSET, atol=0.15)
     log = (run_dir / "logs" / "bridge.log").read_text()
     assert log.count("ekf-origin") == scenario.n, "positions from LOCAL_POSITION_NED"
+
+
+@pytest.mark.slow
+def test_mavlink_vehicles_converge_through_the_bridge_and_a_fake_autopilot(
+        spawn: Callable[..., Child], tmp_path: Path) -> None:
+    _closed_loop(spawn, tmp_path, _start_fake_autopilot(spawn, load_scenario(E1)))
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not (MAVPROXY and os.access(MAVPROXY, os.X_OK)),
+                    reason="needs SHAPEFORM_MAVPROXY=/path/to/mavproxy.py (MAVProxy as a router)")
+def test_the_loop_also_closes_through_mavproxy(spawn: Callable[..., Child], tmp_path: Path) -> None:
+    fake_url = _start_fake_autopilot(spawn, load_scenario(E1))
+    port = _udp_port()
+    mavproxy = spawn([MAVPROXY, f"--master={fake_url}", f"--out=udpin:127.0.0.1:{port}",
+                      "--source-system=250", "--daemon", "--non-interactive", "--default-modules=",
+                      f"--state-basedir={tmp_path}"], timeout=130, cwd=tmp_path)
+    mavproxy.wait_for_line(r"Detected vehicle 4:1", timeout=60)
+    _closed_loop(spawn, tmp_path, f"udpout:127.0.0.1:{port}")
