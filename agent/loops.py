@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import math
 import threading
 from typing import TYPE_CHECKING
 
@@ -226,7 +227,10 @@ class AgentRun:
     def command(self, tick: int, inputs: Inputs) -> tuple[float, float]:
         """Compute and publish Command(tick) from ``inputs``; returns the velocity to apply."""
         vx, vy, saturated = self.core.velocity(self.vehicle.position(), inputs)
-        self.set_hold(inputs.hold_reason or self.vehicle.hold_reason())
+        reason = inputs.hold_reason or self.vehicle.hold_reason()
+        if reason is None and not (math.isfinite(vx) and math.isfinite(vy)):
+            reason = f"non-finite velocity from the gains of tick {inputs.gains.tick if inputs.gains else '?'}"
+        self.set_hold(reason)
         gains_tick = None if inputs.gains is None else inputs.gains.tick
         self.publish_command(tick, vx, vy, saturated=saturated, gains_tick=gains_tick)
         return (0.0, 0.0) if self.hold_reason else (vx, vy)

@@ -9,6 +9,7 @@ frozen from the scenario's initial geometry, a fixed scale stays fixed, and
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -90,14 +91,19 @@ class CoordinatorCore:
         """Gains body fields (mode, scale, weights, axis_gains, normalize, mismatch) at ``z``.
 
         With ``z`` None (not every agent heard yet) the weights are zeros and the scale is
-        the law's constant (or 0): the Gains must then say ``hold``.
+        the law's constant (or 0): the Gains must then say ``hold``. A geometry where the law
+        is undefined (e.g. every agent at one point) gives NaN weights: the caller holds.
         """
         spec = self.law.spec
         if z is None:
             scale, w, mismatch = (self.law.constant_scale or 0.0), np.zeros(self.law.graph.n_tri), None
         else:
-            scale, w = self.law.weights(z)
-            mismatch = self.law.mismatch(z, scale)
+            try:
+                with np.errstate(all="ignore"):
+                    scale, w = self.law.weights(z)
+                    mismatch = self.law.mismatch(z, scale)
+            except (ZeroDivisionError, FloatingPointError, ValueError):  # e.g. s_D = 0: all agents at one point
+                scale, w, mismatch = math.nan, np.full(self.law.graph.n_tri, math.nan), None
         return {
             "mode": spec.mode,
             "scale": float(scale),

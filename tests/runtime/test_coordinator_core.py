@@ -63,3 +63,9 @@ def test_gains_fields_are_the_laws_weights(scale: str) -> None:
         assert fields["scale"] == 0.5  # s_c* frozen from the scenario's initial geometry
     held = core.gains_fields(None)
     assert held["weights"] == [0.0] * core.law.graph.n_tri and held["mismatch"] is None
+
+
+@pytest.mark.parametrize("z", [np.zeros((4, 2)), np.full((4, 2), 1e200)])
+def test_degenerate_geometry_gives_nan_weights_not_an_exception(z: np.ndarray) -> None:
+    fields = core_for().gains_fields(z)
+    assert not np.all(np.isfinite(fields["weights"])) and fields["mismatch"] is None
