@@ -110,11 +110,12 @@ def test_realtime_coordinator_killed_then_restarted(spawn: Callable[..., Child],
 
 
 @pytest.mark.slow
-def test_lockstep_agent_restart_still_equals_euler(spawn: Callable[..., Child],
-                                                   zenoh_router: tuple[Child, str]) -> None:
-    """Lockstep waits for the restarted agent, which resumes from the snapshot: still exact."""
-    fleet = Fleet(spawn, zenoh_router[1], E1, ["--mode", "lockstep", "--duration", "20"])
+def test_lockstep_restarts_still_equal_euler(spawn: Callable[..., Child], zenoh_router: tuple[Child, str]) -> None:
+    """Lockstep waits for a restarted agent or coordinator, which resume where the run was:
+    the result is still the in-process Euler run."""
+    fleet = Fleet(spawn, zenoh_router[1], E1, ["--mode", "lockstep", "--duration", "40"])
     victim = 3
+    agents = [f"agent-{i}" for i in range(1, fleet.scenario.n + 1)]
     with probe(fleet) as obs:
         fleet.start()
         _wait_tick(obs, 50)
@@ -123,7 +124,12 @@ def test_lockstep_agent_restart_still_equals_euler(spawn: Callable[..., Child],
         for name in neighbours:
             wait_until(lambda n=name: _holding(obs, n, f"agent-{victim}"), timeout=15, what=f"{name} HOLD")
         fleet.start_agent(victim)
-        codes = fleet.wait_done(timeout=90)
+        _wait_tick(obs, (obs.common_tick() or 0) + 20)
+        fleet.children["coordinator"].kill()
+        for name in agents:
+            wait_until(lambda n=name: _holding(obs, n, "no gains"), timeout=15, what=f"{name} HOLD")
+        fleet.start_coordinator()
+        codes = fleet.wait_done(timeout=120)
     assert all(code == 0 for code in codes.values()), (codes, fleet.logs())
     sc = fleet.scenario
     reference = simulate_euler(law_for(sc), sc.initial, duration=sc.control.duration, dt=sc.control.dt)
