@@ -14,8 +14,9 @@
   and a periodic ``Status`` with the counters.
 
 Header ticks: the newest command tick of the agent (0 before one), so that they never go
-down on a key. Publishing never blocks (congestion control DROP) and never raises into
-the runner: the MAVLink stream must not stall on the bus.
+down on a key. Publishing goes through ``bridge.outbox.Outbox``: it never blocks and never
+raises into the runner (the MAVLink stream must not stall on the bus); what it could not
+publish is counted in the Status (``publish_dropped``, ``publish_errors``).
 """
 
 from __future__ import annotations
@@ -30,9 +31,10 @@ import zenoh
 
 from bridge.core import STOPPING, BridgeCore, BridgeEvent, SentSetpoint, VehicleReport
 from bridge.failsafe import HoldReason
+from bridge.outbox import Outbox, PublisherLike
 from bridge.packets import FRAME_LOCAL_NED, TYPE_MASK_VELOCITY
 from bridge.runner import RunnerHooks
-from protocols.bus import Publisher, Received, Receiver, subscribe
+from protocols.bus import Received, Receiver, subscribe
 from protocols.codec import Inbox, Stamper
 from protocols.errors import MessageError
 from protocols.keys import all_agents_wildcard, bridge_status_key, setpoint_key, vehicle_key
@@ -68,18 +70,18 @@ def vehicle_fields(report: VehicleReport, *, heartbeat_ok: bool | None = None) -
 class BridgeBus:
     """Subscriptions and publications of one bridge process; a ``with`` block."""
 
-    def __init__(self, core: BridgeCore, session: zenoh.Session, publisher: Publisher, *,
+    def __init__(self, core: BridgeCore, session: zenoh.Session, publisher: PublisherLike, *,
                  fleet: str, scenario_hash: str, n_agents: int, status_period_s: float = 1.0,
                  clock: Callable[[], float] = time.monotonic,
-                 wall_ns: Callable[[], int] = time.time_ns) -> None:
+                 wall_ns: Callable[[], int] = time.time_ns, threaded: bool = True) -> None:
         self.core = core
         self.fleet = fleet
         self.clock = clock
         self.status_period_s = status_period_s
         self.inbox = Inbox(fleet, scenario_hash, n_agents=n_agents, clock=clock)
         self.stamper = Stamper(SENDER, scenario_hash, clock_ns=wall_ns)
-        self.publish_errors = 0
-        self._pub = publisher
+        self.publish_errors = 0  # messages that could not be built
+        self.outbox = Outbox(publisher, threaded=threaded)
         self._lock = threading.Lock()
         self._ticks: dict[int, int] = {}  # newest command tick per agent
         self._holds: dict[int, str] = {}  # agent -> why it streams zero velocity now
@@ -155,7 +157,8 @@ class BridgeBus:
     def status(self, state: str, *, reason: str | None = None,
                extra: dict[str, float | int | str] | None = None) -> None:
         figures: dict[str, float | int | str] = dict(self.core.counters())
-        figures["publish_errors"] = self.publish_errors
+        figures["publish_errors"] = self.publish_errors + self.outbox.errors
+        figures["publish_dropped"] = self.outbox.dropped
         figures.update(extra or {})
         with self._lock:
             tick = max(self._ticks.values(), default=0)
@@ -170,14 +173,16 @@ class BridgeBus:
     def _put(self, key: str, msg_type: type[Setpoint | Vehicle | Status], tick: int,
              body: dict[str, Any]) -> None:
         try:
-            self._pub.put(key, self.stamper.make(msg_type, key=key, tick=tick, **body))
-        except (MessageError, zenoh.ZError) as exc:  # never into the MAVLink loop
+            self.outbox.put(key, self.stamper.make(msg_type, key=key, tick=tick, **body))
+        except MessageError as exc:  # never into the MAVLink loop
             self.publish_errors += 1
             if self.publish_errors <= 10:
                 _log.warning("not published on %s: %s", key, exc)
 
     def close(self) -> None:
+        """Stop receiving commands, then publish what is queued (up to 2 s)."""
         self._sub.undeclare()
+        self.outbox.close()
 
     def __enter__(self) -> BridgeBus:
         return self

@@ -136,7 +136,7 @@ def main(config: BridgeProcessConfig) -> int:
             LinkSet(cfg.unique_endpoints, source_system=cfg.own_sysid,
                     source_component=cfg.own_compid) as links, \
             open_session(config.bus, retry_s=config.connect_retry_s) as session, \
-            Publisher(session, block=False) as publisher, \
+            Publisher(session, block=True) as publisher, \
             BridgeBus(core, session, publisher, fleet=config.fleet,
                       scenario_hash=config.scenario.hash, n_agents=config.scenario.n,
                       status_period_s=config.status_period_s, clock=config.clock,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import threading
 from dataclasses import replace
 from typing import Any
 
@@ -11,6 +12,7 @@ from test_bridge_core import ORIGIN, URL, decode, heartbeat, make_core, position
 from bridge.bus import BridgeBus, setpoint_fields, vehicle_fields
 from bridge.core import STOPPING, SentSetpoint
 from bridge.geodetic import ned_to_geodetic
+from bridge.outbox import Outbox
 from protocols.bus import Received
 from protocols.codec import Stamper, encode
 from protocols.errors import MessageError
@@ -52,7 +54,7 @@ class StubPublisher:
 def make_bus(n: int = 2, *, fail: bool = False) -> tuple[BridgeBus, StubPublisher, StubSession]:
     session, pub = StubSession(), StubPublisher(fail=fail)
     bus = BridgeBus(make_core(n), session, pub, fleet=FLEET, scenario_hash=HASH,  # type: ignore[arg-type]
-                    n_agents=n, clock=lambda: 0.0)
+                    n_agents=n, clock=lambda: 0.0, threaded=False)
     return bus, pub, session
 
 
@@ -129,7 +131,26 @@ def test_publish_errors_are_counted_not_raised() -> None:
     bus, _, _ = make_bus(1, fail=True)
     bus.on_setpoint(replace(SENT, agent=1, sysid=1))
     bus.status("running")
-    assert bus.publish_errors == 2
+    assert bus.outbox.errors == 2
+
+
+def test_outbox_publishes_in_order_off_the_caller_thread_and_counts_overflow() -> None:
+    gate = threading.Event()
+
+    class Slow(StubPublisher):
+        def put(self, key: str, msg: Message) -> None:
+            gate.wait(5.0)
+            super().put(key, msg)
+
+    pub = Slow()
+    box = Outbox(pub, maxsize=3)
+    msgs = [Stamper("bridge", HASH).make(Status, key="k", tick=k, state="running") for k in range(6)]
+    for m in msgs:
+        box.put("k", m)  # returns at once although the publisher is stuck
+    gate.set()
+    box.close()
+    assert 1 <= box.dropped <= 3 and [m.tick for _, m in pub.sent] == sorted(m.tick for _, m in pub.sent)
+    assert len(pub.sent) + box.dropped == 6
 
 
 def test_final_zero_reaches_every_vehicle_whatever_was_commanded() -> None:

@@ -70,7 +70,8 @@ def _check_stream(sink: MavlinkSink, tap: BusTap, sysid: int, max_speed: float) 
     nonzero = [h for h in heard if (h.msg.vx, h.msg.vy) != (0.0, 0.0)]
     assert not _unmatched(heard, commands), f"sysid {sysid}: setpoints that no command explains"
     published = {(_f32(s.msg.vx), _f32(s.msg.vy)) for s in tap.of(Setpoint, key_part=f"/bridge/{sysid}/")}
-    assert all((h.msg.vx, h.msg.vy) in published for h in nonzero), "bridge/<i>/setpoint misses some"
+    missing = [round(h.t - heard[0].t, 3) for h in nonzero if (h.msg.vx, h.msg.vy) not in published]
+    assert not missing, f"sysid {sysid}: {len(missing)} of {len(nonzero)} not on bridge/<i>/setpoint, at {missing[:20]}"
     return len(nonzero)
 
 
