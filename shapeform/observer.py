@@ -18,10 +18,11 @@ import zenoh
 from formation import FormationLaw
 from formation.metrics import run_metrics, shape_error
 from formation.simulate import trajectory_from_samples
+from localizer.metrics import target_metrics
 from protocols.bus import Received, Receiver, subscribe
 from protocols.codec import Inbox
-from protocols.keys import all_agents_wildcard, coordinator_status_key, gains_key
-from protocols.messages import Gains, State, Status
+from protocols.keys import all_agents_wildcard, coordinator_status_key, estimate_key, gains_key
+from protocols.messages import Estimate, Gains, State, Status
 from scenario import Scenario
 
 __all__ = ["Observer"]
@@ -37,6 +38,7 @@ class Observer:
         self._lock = threading.Lock()
         self._pos: dict[tuple[int, int], tuple[float, float]] = {}
         self.last_gains: Gains | None = None
+        self.last_estimate: Estimate | None = None
         self.statuses: dict[str, Status] = {}
         self.holds: list[tuple[str, int, str]] = []  # (sender, tick, reason) of each HOLD entered
         self.transitions: list[tuple[str, str, int]] = []  # (sender, new state, tick)
@@ -48,6 +50,7 @@ class Observer:
             subscribe(session, gains_key(fleet), Receiver(self.inbox, self._on_message)),
             subscribe(session, all_agents_wildcard(fleet, "status"), Receiver(self.inbox, self._on_message)),
             subscribe(session, coordinator_status_key(fleet), Receiver(self.inbox, self._on_message)),
+            subscribe(session, estimate_key(fleet), Receiver(self.inbox, self._on_message)),
         ]
 
     def _on_message(self, rx: Received) -> None:
@@ -62,6 +65,9 @@ class Observer:
             elif isinstance(msg, Gains):
                 if self.last_gains is None or msg.tick >= self.last_gains.tick:
                     self.last_gains = msg
+            elif isinstance(msg, Estimate):
+                if self.last_estimate is None or msg.tick >= self.last_estimate.tick:
+                    self.last_estimate = msg
             elif isinstance(msg, Status):
                 before = self.statuses.get(msg.sender)
                 if msg.state == "hold" and (before is None or before.reason != msg.reason or before.state != "hold"):
@@ -99,6 +105,11 @@ class Observer:
         return {"tick": k, "ticks": self.ticks, "scale": None if g is None else g.scale,
                 "shape_error": err, "holding": holding}
 
+    def estimate_tick(self) -> int | None:
+        """The tick of the newest Estimate seen (None before the first)."""
+        with self._lock:
+            return None if self.last_estimate is None else self.last_estimate.tick
+
     def samples(self) -> tuple[np.ndarray, np.ndarray, int]:
         """``(t, z, filled)``: times (K+1,), positions (K+1, n, 2), count of carried-forward samples."""
         z = np.empty((self.ticks + 1, self.n, 2))
@@ -121,6 +132,8 @@ class Observer:
         traj = trajectory_from_samples(law, t, z, integrator=integrator)
         out = run_metrics(traj, law, shape_points=self.scenario.shape_points)
         with self._lock:
+            if self.scenario.target is not None:
+                out.update(target_metrics(self.last_estimate, self.scenario.target.position))
             rejected: dict[str, int] = {}
             for st in self.statuses.values():
                 for reason, count in st.rejected.items():

@@ -117,6 +117,16 @@ def _wait_run(launcher: Launcher, observer: Observer, progress: Progress, *, tim
     return "; ".join(f"{name} exited with code {code}" for name, code in failed) if failed else None
 
 
+def _wait_final_estimate(observer: Observer, scenario: Scenario, *, stop: Any, timeout: float = 5.0) -> None:
+    """Give the localizer a moment to publish the estimate of the last tick (bounded)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and not stop.is_set():
+        tick = observer.estimate_tick()
+        if tick is not None and tick >= scenario.ticks:
+            return
+        stop.wait(0.05)
+
+
 def _results(args: argparse.Namespace, scenario: Scenario, observer: Observer, run_dir: Path,
              launcher: Launcher) -> dict[str, Any]:
     metrics = observer.metrics(law_for(scenario), integrator=f"distributed-{args.mode or scenario.bus.mode}")
@@ -151,6 +161,10 @@ def run(args: argparse.Namespace) -> int:
         specs.append(ChildSpec("recorder", ("record", *scenario_argv(args), "--out", str(args.record), "--connect", endpoint,
                                             "--fleet", fleet), phase=PHASE_SERVICE, ready=r"^recording ", user="recorder",
                                env={} if secure is None else secure.child_env("recorder")))
+    if scenario.target is not None:  # the localizer fuses the agents' bearings
+        specs.append(ChildSpec("localizer", ("localizer", *scenario_argv(args), "--connect", endpoint, "--fleet", fleet),
+                               phase=PHASE_SERVICE, ready=r"^localizer ready", user="localizer",
+                               env={} if secure is None else secure.child_env("localizer")))
     try:  # the bridge (shapeform.commands.bridge): with --mavlink, or for [vehicle] model = "mavlink"
         specs += bridge_specs(scenario, scenario_argv(args), url=args.mavlink, mode=args.mode or scenario.bus.mode,
                               bus_args=("--connect", endpoint, "--fleet", fleet), tlog=run_dir / "bridge.tlog",
@@ -166,6 +180,8 @@ def run(args: argparse.Namespace) -> int:
                     Observer(session, scenario, fleet=fleet) as observer:
                 launcher.start_all([s for s in specs if s.phase > PHASE_ROUTER], stop=progress.stop)
                 problem = _wait_run(launcher, observer, progress, timeout=timeout)
+                if problem is None and scenario.target is not None:
+                    _wait_final_estimate(observer, scenario, stop=progress.stop)
                 progress.clear()
                 launcher.stop_all(above=PHASE_ROUTER)
         except (LaunchError, ProtocolError) as exc:
