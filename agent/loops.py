@@ -61,6 +61,8 @@ class AgentRun:
         self._bearing_tick = -1  # one bearing per tick, however often State(tick) is re-published
         self.vehicle: Vehicle = open_vehicle(config, session, self.inbox)  # mavlink: waits for feedback
         self.tick = 0
+        #: The tick whose inputs the tick loop waits for (under ``cond``), else None.
+        self.await_tick: int | None = None
         self.hold_reason: str | None = None
         self._last_status = -1e9
         self._pub = ExpressPublisher(session)
@@ -76,7 +78,7 @@ class AgentRun:
         if isinstance(rx.msg, State):
             with self.cond:
                 self.core.add_state(rx.msg)
-                self.cond.notify_all()
+                self._wake_if_ready()
 
     def _on_gains(self, rx: Received) -> None:
         if not isinstance(rx.msg, Gains):
@@ -87,6 +89,14 @@ class AgentRun:
             return
         with self.cond:
             self.core.add_gains(rx.msg)
+            self._wake_if_ready()
+
+    def _wake_if_ready(self) -> None:
+        """Wake the tick loop only when the tick it waits for is complete (holding ``cond``).
+
+        One wake per tick instead of one per message: fewer thread switches.
+        """
+        if self.await_tick is not None and self.core.lockstep_inputs(self.await_tick) is not None:
             self.cond.notify_all()
 
     # -- publishing --------------------------------------------------------------------

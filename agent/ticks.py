@@ -43,7 +43,9 @@ def _await_lockstep(run: AgentRun, tick: int) -> Inputs | None:
         with run.cond:
             inputs = core.lockstep_inputs(tick)
             if inputs is None:
+                run.await_tick = tick
                 run.cond.wait(max(0.0, min(cfg.republish_s - (mono() - last_pub), 0.05)))
+                run.await_tick = None
                 inputs = core.lockstep_inputs(tick)
             missing = core.missing(tick) if inputs is None else ([], None)
         if inputs is not None:
@@ -118,7 +120,9 @@ def _await_realtime(run: AgentRun, tick: int, deadline_ns: int) -> Inputs:
             left = (deadline_ns - wall()) / 1e9
             if left <= 0:
                 break
+            run.await_tick = tick
             run.cond.wait(min(left, 0.05))
+            run.await_tick = None
         return run.core.newest_inputs(tick, stale_ticks=run.cfg.scenario.bus.stale_ticks)
 
 

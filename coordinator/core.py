@@ -33,15 +33,17 @@ class CoordinatorCore:
         self.epoch_hint_ns: int | None = None
         self._axis_gains = [float(a) for a in np.asarray(law.axis_gains, dtype=float).ravel()]
 
-    def add_state(self, msg: State, *, dt_ns: int) -> None:
-        """Keep ``msg`` (the latest one per agent and tick wins)."""
-        self._by_tick.setdefault(msg.tick, {})[msg.agent] = msg
+    def add_state(self, msg: State, *, dt_ns: int) -> bool:
+        """Keep ``msg`` (the latest one per agent and tick wins); True when its tick is complete."""
+        by = self._by_tick.setdefault(msg.tick, {})
+        by[msg.agent] = msg
         newest = self._newest.get(msg.agent)
         if newest is None or msg.tick >= newest.tick:
             self._newest[msg.agent] = msg
         hint = msg.t_ns - msg.tick * dt_ns
         if self.epoch_hint_ns is None or hint < self.epoch_hint_ns:
             self.epoch_hint_ns = hint
+        return len(by) == self.n
 
     @property
     def seen_any(self) -> bool:

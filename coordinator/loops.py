@@ -61,8 +61,8 @@ class CoordinatorRun:
             return
         self.snapshot.add_state(rx.msg.agent, rx.msg.tick, rx.key, rx.payload)
         with self.cond:
-            self.core.add_state(rx.msg, dt_ns=self.dt_ns)
-            self.cond.notify_all()
+            if self.core.add_state(rx.msg, dt_ns=self.dt_ns):  # wake the loop once per complete tick
+                self.cond.notify_all()
 
     # -- publishing --------------------------------------------------------------------
     def _status(self, state: str, reason: str | None) -> Status:
