@@ -1,11 +1,20 @@
-"""`shapeform demo`: the main job on the bundled default scenario (E1)."""
+"""`shapeform demo`: the main job on the bundled default scenario (paper E1), end to end.
+
+1. ``up`` with recording: router, coordinator and one process per agent over Zenoh, every
+   bus sample into ``runs/<timestamp>/run.mcap`` (progress on stderr).
+2. ``analyze`` of that recording: the metrics again from the file, a figure and CSV.
+3. The in-process reference with the optimal constant scale, for the paper's comparison.
+"""
 
 from __future__ import annotations
 
 import argparse
+import time
 from pathlib import Path
 
+from formation import FormationError
 from scenario import ScenarioError, load_scenario
+from shapeform.analysis import AnalysisError, analyze_run, load_recording
 from shapeform.commands.scenario_args import fail
 from shapeform.reference import reference_run
 from shapeform.report import format_metrics
@@ -17,24 +26,53 @@ DEFAULT_SCENARIO = Path(__file__).resolve().parents[2] / "scenarios" / "paper-e1
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    p = sub.add_parser("demo", help="run the bundled default scenario (paper E1) and print a summary")
+    p = sub.add_parser("demo", help="run the default scenario (paper E1) as processes, record, analyse, plot")
     p.add_argument("--scenario", type=Path, default=DEFAULT_SCENARIO, help="scenario file (default: paper E1)")
+    p.add_argument("--run-dir", dest="run_dir", type=Path, help="where the run goes (default runs/<timestamp>)")
+    p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep", help="tick mode (default lockstep)")
+    p.add_argument("--duration", type=float, help="seconds of simulated time (default: the scenario's)")
     p.set_defaults(func=run)
 
 
+def _up(scenario: Path, run_dir: Path, mode: str, duration: float | None) -> int:
+    from shapeform.cli import build_parser  # the CLI imports this module: import at call time
+
+    argv = ["up", str(scenario), "--mode", mode, "--record", str(run_dir / "run.mcap"), "--run-dir", str(run_dir)]
+    up_args = build_parser().parse_args(argv + ([] if duration is None else ["--duration", repr(duration)]))
+    return int(up_args.func(up_args))
+
+
 def run(args: argparse.Namespace) -> int:
+    run_dir = args.run_dir or Path("runs") / time.strftime("%Y%m%d-%H%M%S")
+    overrides = {} if args.duration is None else {"duration": args.duration}
     try:
-        scenario = load_scenario(args.scenario)
-        varying = reference_run(scenario, integrator="ode")[2]
-        constant = reference_run(load_scenario(args.scenario, overrides={"scale": "optimal-constant"}), integrator="ode")[2]
+        scenario = load_scenario(args.scenario, overrides=overrides)
     except ScenarioError as exc:
         return fail(str(exc))
-    print(format_metrics(varying, title=f"{scenario.name}: time-varying scale"))
+    print(f"demo: {scenario.name}, {scenario.n} agent processes over Zenoh ({args.mode}), recording to {run_dir}/run.mcap")
+    code = _up(args.scenario, run_dir, args.mode, args.duration)
+    if code != 0:
+        return code
+    try:
+        analysis = analyze_run(load_recording(run_dir / "run.mcap"))
+        constant = reference_run(load_scenario(args.scenario, overrides={**overrides, "scale": "optimal-constant"}))[2]
+    except (AnalysisError, FormationError, ScenarioError) as exc:
+        return fail(str(exc))
+    from shapeform.analysis.export import write_csv
+    from shapeform.analysis.plots import plot_run
+
+    figure = plot_run(analysis, run_dir / "run.png")
+    csv = write_csv(analysis, run_dir / "csv")
+    m = analysis.metrics
     print()
-    print(format_metrics(constant, title=f"{scenario.name}: optimal constant scale"))
+    print(format_metrics(m, title=f"analyze {run_dir / 'run.mcap'} (from the recording)"))
     print()
-    print(
-        f"J_v = {varying['cost_J']:.4g} vs J_c(s_c*) = {constant['cost_J']:.4g}; "
-        f"route {varying['total_route']:.3f} m vs {constant['total_route']:.3f} m"
-    )
+    print(f"optimal constant scale s_c* = {constant['optimal_constant_scale']:.4g} (in-process reference): "
+          f"J_c = {constant['cost_J']:.4g}, route {constant['total_route']:.3f} m")
+    print(f"time-varying scale (the distributed run):      J_v = {m['cost_J']:.4g}, route {m['total_route']:.3f} m")
+    print()
+    print(f"recording {run_dir / 'run.mcap'}")
+    print(f"figure    {figure}")
+    print(f"csv       {', '.join(str(p) for p in csv)}")
+    print(f"logs      {run_dir}")
     return 0
