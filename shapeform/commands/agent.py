@@ -10,6 +10,7 @@ from agent.process import AgentConfig, main
 from formation import FormationError
 from protocols.errors import ProtocolError
 from scenario import ScenarioError
+from shapeform.commands.check import add_check_arg, run_check
 from shapeform.commands.common import add_bus_args, bus_config_from_args, fleet_from_args
 from shapeform.commands.scenario_args import add_scenario_args, fail, scenario_from_args
 
@@ -26,6 +27,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     add_scenario_args(p, mode=True)
     p.add_argument("--id", dest="agent_id", type=int, required=True, metavar="I", help="1-based agent id")
     add_bus_args(p)
+    add_check_arg(p)
     p.set_defaults(func=run)
 
 
@@ -40,6 +42,8 @@ def run(args: argparse.Namespace) -> int:
         )
     except (ScenarioError, FormationError, ProtocolError, AgentError) as exc:
         return fail(str(exc))
+    if args.check:
+        return run_check(args, role=sender, scenario=config.scenario, bus=config.bus)
     try:
         return main(config)
     except (ProtocolError, AgentError) as exc:

@@ -10,6 +10,7 @@ from formation import FormationError
 from protocols.errors import ProtocolError
 from scenario import ScenarioError
 from shapeform.commands.agent import configure_logging
+from shapeform.commands.check import add_check_arg, run_check
 from shapeform.commands.common import add_bus_args, bus_config_from_args, fleet_from_args
 from shapeform.commands.scenario_args import add_scenario_args, fail, scenario_from_args
 
@@ -20,6 +21,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser("coordinator", help="run the coordinator process (global scale and weights)")
     add_scenario_args(p, mode=True)
     add_bus_args(p)
+    add_check_arg(p)
     p.set_defaults(func=run)
 
 
@@ -33,6 +35,8 @@ def run(args: argparse.Namespace) -> int:
         )
     except (ScenarioError, FormationError, ProtocolError, CoordinatorError) as exc:
         return fail(str(exc))
+    if args.check:
+        return run_check(args, role="coordinator", scenario=config.scenario, bus=config.bus)
     try:
         return main(config)
     except (ProtocolError, CoordinatorError, FormationError) as exc:
