@@ -2,7 +2,8 @@
 
 DESIGN.md §2 ("bridge") and §3 ("MAVLink"). One loop thread runs ``BridgeRunner``: it
 streams every agent's newest command as SET_POSITION_TARGET_LOCAL_NED (velocity only,
-type_mask 3527, MAV_FRAME_LOCAL_NED, ``vz = 0``) at ``setpoint_hz``, zero velocity when a
+type_mask 3527, MAV_FRAME_LOCAL_NED, ``vz = 0`` but for an arm-and-fly climb) at
+``setpoint_hz``, zero velocity when a
 command is missing or older than ``stale_after`` (never silence), heartbeats at 1 Hz, and
 reads telemetry back. ``bridge.bus.BridgeBus`` moves commands in and setpoints, vehicle
 positions and Status out. Presence: the liveliness token ``alive/bridge``. SIGTERM/SIGINT
