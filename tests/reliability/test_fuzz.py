@@ -1,0 +1,125 @@
+"""Fuzz: malformed payloads on every key a process subscribes to, through the real decode
+path (``protocols.codec.Inbox`` inside ``protocols.bus.Receiver``) and the real handlers of
+agent, coordinator, localizer and bridge (tests/reliability/fuzz_harness.py).
+
+Expected (issue "Fuzzing"): zero exceptions, zero decisions influenced (the command an agent
+would compute next, the coordinator's next Gains, the localizer's open ticks, the bridge's
+setpoints equal those without the garbage), and every payload counted as a reject.
+At least 10,000 payloads in all; the MAVLink side gets random bytes, corrupted CRCs and
+unknown sysids.
+"""
+
+from __future__ import annotations
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from bridge.packets import PacketEncoder, mavlink
+from protocols.keys import SERVICE_SENDERS
+from tests.reliability.fuzz_harness import Role, Stream, roles, scenario
+from tests.reliability.garbage import garbage
+
+#: Hypothesis examples per role, each a batch of BATCH payloads: 4 x 260 x 10 = 10,400.
+EXAMPLES = 260
+BATCH = 10
+MIN_TOTAL = 10_000
+_TOTAL: dict[str, int] = {}
+
+_SC = scenario()
+_STREAM = Stream.build(_SC)
+_SENDERS = [f"agent-{i}" for i in range(1, _SC.n + 1)] + list(SERVICE_SENDERS)
+
+
+def _fuzz_role(role: Role) -> None:
+    baseline = role.decision()
+    history = {k: [m for key, m in _STREAM.messages if key == k] for k in role.keys}
+
+    @settings(max_examples=EXAMPLES, deadline=None, database=None,
+              suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+    @given(data=st.data())
+    def one_batch(data: st.DataObject) -> None:
+        before = role.rejects()
+        for _ in range(BATCH):
+            key = data.draw(st.sampled_from(role.keys))
+            _, send_key, payload = data.draw(garbage(key, history[key][-1], history[key], _SENDERS, _SC.n))
+            role.feed(send_key, payload)
+        counts = role.inbox.counts()
+        assert "internal" not in counts and "handler-error" not in counts, counts
+        assert role.rejects() - before == BATCH, counts  # every payload counted, none accepted
+        assert role.decision() == baseline
+
+    one_batch()
+    _TOTAL[role.name] = role.fed
+
+
+@pytest.mark.parametrize("name", ["agent-1", "coordinator", "localizer", "bridge"])
+def test_garbage_on_every_subscribed_key_is_counted_and_changes_nothing(name: str) -> None:
+    role = next(r for r in roles(_STREAM) if r.name == name)
+    accepted = role.inbox.accepted
+    _fuzz_role(role)
+    assert role.inbox.accepted == accepted
+    assert role.fed >= EXAMPLES * BATCH
+
+
+def test_the_campaign_totals_at_least_10000_payloads() -> None:
+    """Runs the four roles again when this test runs alone (xdist may split them)."""
+    for role in roles(_STREAM):
+        if role.name not in _TOTAL:
+            _fuzz_role(role)
+    assert sum(_TOTAL.values()) >= MIN_TOTAL, _TOTAL
+
+
+def _bridge_core():  # type: ignore[no-untyped-def]
+    from tests.reliability.fuzz_harness import _bridge_role
+
+    return _bridge_role(_SC)
+
+
+@settings(max_examples=300, deadline=None, database=None)
+@given(chunks=st.lists(st.binary(max_size=300), max_size=6), flip=st.integers(0, 10_000),
+       sysid=st.integers(1, 255))
+def test_mavlink_garbage_bad_crc_unknown_sysid(chunks: list[bytes], flip: int, sysid: int) -> None:
+    """Random bytes, a heartbeat with one corrupted byte and a stranger's heartbeat around a
+    good heartbeat of vehicle 1: never raises, the good one is parsed, the rest is counted."""
+    role = _bridge_core()
+    core = role.receiver.handler.__self__.core  # type: ignore[union-attr]
+    enc = PacketEncoder(source_system=1, source_component=1)
+    good = enc.pack(enc.mav.heartbeat_encode(2, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0, 4))
+    bad = bytearray(good)
+    bad[6 + flip % (len(bad) - 7)] ^= 0xFF  # a payload or CRC byte, never the magic
+    stranger = PacketEncoder(source_system=sysid, source_component=1)
+    foreign = stranger.pack(stranger.mav.heartbeat_encode(2, mavlink.MAV_AUTOPILOT_PX4, 0, 0, 4))
+    url = core.config.endpoints[0]
+    before = role.decision()
+    for chunk in chunks:
+        core.receive(chunk, 1.0, endpoint=url)
+    core.receive(b"\x00" * 300, 1.0, endpoint=url)  # flush a half-parsed frame
+    core.receive(bytes(bad) + b"\x00" * 20 + good + foreign, 1.0, endpoint=url)
+    c = core.counters()
+    assert c["packets"] >= 1
+    assert core.reports() is not None
+    if sysid > _SC.n:
+        assert c["unknown_sysid"] >= 1
+    assert role.decision() == before  # telemetry never changes a command
+
+
+def test_control_a_fresh_authentic_message_does_change_the_decision() -> None:
+    """The baseline comparison can fail: the next real message of each role moves its decision."""
+    import msgspec
+
+    from protocols.codec import encode
+
+    for role in roles(_STREAM):
+        before = role.decision()
+        key = role.keys[0]
+        last = _STREAM.last(key)
+        fields = {"tick": last.tick + 1, "seq": last.seq + 1}
+        if hasattr(last, "x"):
+            fields["x"] = last.x + 0.25
+        if hasattr(last, "vx"):
+            fields["vx"] = last.vx + 0.25
+        if hasattr(last, "scale"):
+            fields["scale"] = last.scale + 0.25
+        role.feed(key, encode(msgspec.structs.replace(last, **fields)))
+        assert role.inbox.accepted > 0 and role.decision() != before, role.name
