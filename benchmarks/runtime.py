@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import signal
 import socket
 import subprocess
@@ -175,10 +176,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seconds", type=float, default=10.0, help="realtime run length (default 10 s)")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
+    load_before = os.getloadavg()[0]
     with tempfile.TemporaryDirectory() as tmp:
         rates = [lockstep_rate(Path(tmp), n, ticks=args.ticks) for n in SIZES]
         latency = realtime_latency(Path(tmp), LATENCY_AGENTS, seconds=args.seconds)
-    result = {"lockstep": rates, "realtime": latency,
+    result = {"lockstep": rates, "realtime": latency, "cpus": os.cpu_count(),
+              "load_avg_1min": [load_before, os.getloadavg()[0]],  # the machine may be shared: read with these
               "goals": {"lockstep_n4_ticks_per_s": GOAL_TICKS_PER_S_N4, "realtime_p99_ms": GOAL_P99_MS}}
     if args.json:
         print(json.dumps(result))
@@ -190,6 +193,7 @@ def main(argv: list[str] | None = None) -> int:
           f"({latency['samples']} samples)")
     print(f"  p50 {latency['p50_ms']:.2f} ms, p99 {latency['p99_ms']:.2f} ms, max {latency['max_ms']:.2f} ms")
     print(f"goals: n=4 >= {GOAL_TICKS_PER_S_N4:.0f} ticks/s; p99 <= {GOAL_P99_MS:.0f} ms")
+    print(f"{result['cpus']} CPUs, 1-min load average {load_before:.1f} before, {os.getloadavg()[0]:.1f} after")
     return 0
 
 
