@@ -1,0 +1,133 @@
+"""``--secure`` under attack (issue "Security"): an authenticated agent forging another
+agent's keys, the gains or the commands gets 0 of 1,000 puts delivered; the recorder user
+cannot publish; passwords never appear in any log of the run directory, in up's own output
+or in the MCAP file."""
+
+from __future__ import annotations
+
+import stat
+import threading
+from collections.abc import Callable
+from pathlib import Path
+
+import pytest
+import zenoh
+
+from protocols.bus import BusConfig, open_session
+from protocols.keys import cmd_key, gains_key, state_key
+from protocols.security import read_credentials, read_password
+from shapeform.secure import LAUNCHER_USER, prepare_secure
+from tests.helpers import Child, shapeform_cmd, start_router, wait_until
+from tests.runtime.fleet import SCENARIOS
+
+FLEET = "paper-e1"
+FORGERIES = 1000
+
+
+def _login(endpoint: str, secrets_dir: Path, user: str) -> BusConfig:
+    password = read_password(secrets_dir / user, user=user)
+    return BusConfig(mode="client", connect=(endpoint,), user=user, password=password)
+
+
+@pytest.fixture
+def secured(spawn: Callable[..., Child], tmp_path: Path) -> tuple[str, Path]:
+    sec = prepare_secure(tmp_path, fleet=FLEET, n_agents=4)
+    _, endpoint = start_router(spawn, extra_args=sec.router_args())
+    return endpoint, sec.secrets_dir
+
+
+def _forge(endpoint: str, secrets: Path, user: str, targets: dict[str, str], control: str) -> dict[str, int]:
+    """``user`` puts FORGERIES times on every target key; returns deliveries per target.
+
+    ``control`` is a key ``user`` may put on: the run waits until its FORGERIES puts
+    arrived, so the forged puts (interleaved, same session) had every chance to arrive.
+    """
+    received = dict.fromkeys([*targets, "control"], 0)
+    lock = threading.Lock()
+
+    def counter(name: str) -> Callable[[zenoh.Sample], None]:
+        def count(_sample: zenoh.Sample) -> None:
+            with lock:
+                received[name] += 1
+        return count
+
+    with open_session(_login(endpoint, secrets, LAUNCHER_USER)) as watcher, \
+            open_session(_login(endpoint, secrets, user)) as attacker:
+        subs = [watcher.declare_subscriber(key, counter(name)) for name, key in targets.items()]
+        subs.append(watcher.declare_subscriber(control, counter("control")))
+        wait_until(lambda: attacker.put(control, b"{}") or received["control"] > 0, timeout=10,
+                   interval=0.05, what="the subscriptions to reach the router")
+        with lock:
+            received["control"] = 0
+        for k in range(FORGERIES):
+            for key in targets.values():
+                attacker.put(key, b'{"forged": %d}' % k)
+            attacker.put(control, b"{}")
+        wait_until(lambda: received["control"] >= FORGERIES, timeout=30, interval=0.05,
+                   what="every control put")
+        for sub in subs:
+            sub.undeclare()
+    return received
+
+
+def test_an_agent_forging_others_keys_gains_and_commands_delivers_0_of_1000(secured: tuple[str, Path]) -> None:
+    endpoint, secrets = secured
+    targets = {"agent-2 state": state_key(FLEET, 2), "gains": gains_key(FLEET), "agent-2 cmd": cmd_key(FLEET, 2)}
+    received = _forge(endpoint, secrets, "agent-1", targets, control=state_key(FLEET, 1))
+    assert received["control"] >= FORGERIES
+    assert {name: received[name] for name in targets} == dict.fromkeys(targets, 0)
+
+
+def test_the_recorder_user_cannot_publish(secured: tuple[str, Path]) -> None:
+    endpoint, secrets = secured
+    targets = {"agent-1 state": state_key(FLEET, 1), "gains": gains_key(FLEET), "agent-1 cmd": cmd_key(FLEET, 1)}
+    # the control: agent-1's own key, from an agent-1 session interleaved with the recorder's
+    received = dict.fromkeys([*targets, "control"], 0)
+    lock = threading.Lock()
+
+    def counter(name: str) -> Callable[[zenoh.Sample], None]:
+        def count(_sample: zenoh.Sample) -> None:
+            with lock:
+                received[name] += 1
+        return count
+
+    with open_session(_login(endpoint, secrets, LAUNCHER_USER)) as watcher, \
+            open_session(_login(endpoint, secrets, "recorder")) as recorder, \
+            open_session(_login(endpoint, secrets, "agent-2")) as agent2:
+        subs = [watcher.declare_subscriber(key, counter(name)) for name, key in targets.items()]
+        control = state_key(FLEET, 2)
+        subs.append(watcher.declare_subscriber(control, counter("control")))
+        wait_until(lambda: agent2.put(control, b"{}") or received["control"] > 0, timeout=10, interval=0.05,
+                   what="the subscriptions to reach the router")
+        for k in range(FORGERIES):
+            for key in targets.values():
+                recorder.put(key, b'{"forged": %d}' % k)
+            agent2.put(control, b"{}")
+        wait_until(lambda: received["control"] >= FORGERIES, timeout=30, interval=0.05, what="every control put")
+        for sub in subs:
+            sub.undeclare()
+    assert {name: received[name] for name in targets} == dict.fromkeys(targets, 0)
+
+
+@pytest.mark.slow
+def test_passwords_never_in_logs_output_or_mcap(spawn: Callable[..., Child], tmp_path: Path) -> None:
+    run_dir = tmp_path / "run"
+    mcap = run_dir / "run.mcap"
+    child = spawn(shapeform_cmd("up", str(SCENARIOS / "paper-e4.toml"), "--duration", "2", "--secure", "--record",
+                                str(mcap), "--json", "--run-dir", str(run_dir)), timeout=120)
+    code = child.proc.wait(timeout=120)
+    child.close()
+    assert code == 0, "\n".join(child.stderr_lines[-40:])
+    creds = read_credentials(run_dir / "credentials")
+    assert len(creds) >= 7 and mcap.stat().st_size > 10_000
+    private = {run_dir / "credentials", run_dir / "router.json5", *(run_dir / "secrets").iterdir()}
+    for path in private:  # the only places a password may be: owner-only files
+        assert stat.S_IMODE(path.stat().st_mode) == 0o600, path
+    public = [p for p in run_dir.rglob("*") if p.is_file() and p not in private]
+    assert mcap in public and any(p.suffix == ".log" for p in public)
+    output = ("\n".join(child.stdout_lines + child.stderr_lines)).encode()
+    for user, password in creds.items():
+        needle = password.encode()
+        assert needle not in output, user
+        for path in public:
+            assert needle not in path.read_bytes(), (user, path)
