@@ -1,0 +1,37 @@
+"""60-second realtime soak in CI (issue "Soak"): 10 agent processes at 20 Hz, an agent
+SIGKILLed and restarted at 25 s, the coordinator SIGSTOPped and continued at ~50 s
+(tests/reliability/soak.py; the 30-minute version is ``benchmarks/reliability.py --soak-seconds 1800``).
+
+Bounds, and why:
+* RSS growth per process (from 8 s in, same PID) < 8 MiB: every table is bounded
+  (``keep_ticks`` ticks of States and Gains, 16 old boots per key), so steady state is flat;
+  measured here 0.02-1.0 MiB in 52 s. A leak of one 1 KiB message per tick per process
+  (1,200 ticks) would stay under this bound, a leak of 8 KiB per tick would not.
+* missed agent ticks (no Command for the tick, outside the victim's own outage) <= 1 %:
+  realtime agents skip a tick when they are late (two cores, twelve processes); measured 0.08 %.
+* zero running Commands computed from stale Gains; every process exits 0; the formation converges.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from tests.reliability.soak import soak
+
+MIB = 1 << 20
+
+
+@pytest.mark.slow
+def test_soak_60s_10_agents_20hz_with_faults(tmp_path: Path) -> None:
+    r = soak(tmp_path, n=10, rate_hz=20, seconds=60.0, fault_every_s=25.0, log=lambda _line: None)
+    assert all(code == 0 for code in r["codes"].values()), r["codes"]
+    assert len(r["trials"]) == 2, r["trials"]
+    assert all(t.hold_s is not None and t.resume_s is not None for t in r["trials"]), r["trials"]
+    agent_trial = next(t for t in r["trials"] if t.victim.startswith("agent-"))
+    assert agent_trial.hold_ticks is not None and agent_trial.hold_ticks <= 3, agent_trial
+    assert len(r["rss_growth"]) >= 11 and max(r["rss_growth"].values()) < 8 * MIB, r["rss_growth"]
+    assert r["missed_ticks"] <= 0.01 * r["expected_ticks"], (r["missed_ticks"], r["expected_ticks"])
+    assert r["stale_applied"] == 0
+    assert r["converged"], r["shape_error"]
