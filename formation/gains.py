@@ -21,7 +21,6 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import brentq
 
 from formation.control import FormationLaw
 from formation.errors import FinalScaleUnreachableError
@@ -66,6 +65,7 @@ def _search_beta(
     f: Callable[[np.ndarray], float], log_a: np.ndarray, f0: float, reached: list[float], lam: float
 ) -> np.ndarray | None:
     """Bracket and solve ``f(clip(exp(beta log_a))) = 0`` over beta in [-BETA_MAX, BETA_MAX]."""
+    from scipy.optimize import brentq  # at call time: see formation.shapes.realize_shape
 
     def gains(beta: float) -> np.ndarray:
         return np.clip(np.exp(beta * log_a), A_MIN, A_MAX)

@@ -23,7 +23,6 @@ from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from formation.errors import FormationError
 from formation.rigidity import mismatch
@@ -319,6 +318,8 @@ def _fit(p: np.ndarray, theta: np.ndarray, sig: np.ndarray, start: np.ndarray) -
         d = x[None, :] - p
         q = np.maximum(d[:, 0] ** 2 + d[:, 1] ** 2, np.finfo(float).tiny) * sig
         return np.column_stack([-d[:, 1] / q, d[:, 0] / q])
+
+    from scipy.optimize import least_squares  # at call time: see formation.shapes.realize_shape
 
     fit = least_squares(residuals, start, jac=jacobian, method="lm", xtol=1e-12, ftol=1e-12)
     if fit.status <= 0 or not np.all(np.isfinite(fit.x)):

@@ -10,7 +10,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from formation.errors import CollinearError, ShapeError, UnrealizableShapeError
 from formation.rigidity import edge_vectors
@@ -57,6 +56,10 @@ def realize_shape(sbar: np.ndarray, edges: np.ndarray, n: int, *, seed: int = 0,
     if np.any(sbar <= 0):
         k = int(np.flatnonzero(sbar <= 0)[0])
         raise ShapeError(f"shape_sq[{k}] = {sbar[k]:g}, but squared lengths must be positive")
+    # Imported here, not at module level: scipy.optimize is ~20 MB and ~0.3 s of every
+    # process's start-up (agents, coordinator, router) that never calls it.
+    from scipy.optimize import least_squares
+
     rng = np.random.default_rng(seed)
     scale = float(np.sqrt(np.mean(sbar)))
 

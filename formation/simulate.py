@@ -11,7 +11,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
 from formation.control import FormationLaw
 
@@ -87,6 +86,8 @@ def simulate_ode(
 
     y0 = np.concatenate([np.asarray(z0, dtype=float).ravel(), np.zeros(1 + n)])
     t_eval = np.linspace(0.0, duration, int(round(duration / sample_dt)) + 1)
+    from scipy.integrate import solve_ivp  # at call time: see formation.shapes.realize_shape
+
     sol = solve_ivp(rhs, (0.0, duration), y0, method="LSODA", t_eval=t_eval, rtol=rtol, atol=atol)
     if not sol.success:
         raise RuntimeError(f"ODE solver failed: {sol.message}")

@@ -33,22 +33,30 @@ COMMAND_MODULES: tuple[str, ...] = (
 )
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(*, only: str | None = None) -> argparse.ArgumentParser:
+    """The parser of every command, or of ``only`` (one name of :data:`COMMAND_MODULES`).
+
+    ``only`` imports one command module instead of all of them: an agent process then
+    loads neither the bridge (pymavlink) nor the analysis (mcap, plotting) code, which
+    took about a third of its start-up and 20 MB of its RSS (docs/PERFORMANCE.md).
+    """
     parser = argparse.ArgumentParser(
         prog="shapeform",
         description="Shape-only formation control for UAV teams (Huang, Yu, Wu).",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
-    for name in COMMAND_MODULES:
+    for name in COMMAND_MODULES if only is None else (only,):
         module = importlib.import_module(f"shapeform.commands.{name}")
         module.register(sub)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    words = sys.argv[1:] if argv is None else argv
+    first = words[0] if words else None
+    parser = build_parser(only=first if first in COMMAND_MODULES else None)
+    args = parser.parse_args(words)
     try:
         return int(args.func(args))
     except KeyboardInterrupt:
