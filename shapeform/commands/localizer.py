@@ -39,7 +39,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         help="run the bearing-only localizer process on the bus",
         description="Subscribe to agent/*/bearing, publish localizer/estimate per tick. " + _RULE,
     )
-    add_scenario_args(p)
+    add_scenario_args(p, mode=True)  # up passes --mode to every child (it enters the hash)
     p.add_argument("--grace", type=float, default=0.5, metavar="S",
                    help="close an incomplete tick this many seconds after its first bearing (default 0.5)")
     p.add_argument("--block", type=int, default=DEFAULT_BLOCK, metavar="TICKS",
