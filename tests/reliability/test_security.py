@@ -78,10 +78,9 @@ def test_an_agent_forging_others_keys_gains_and_commands_delivers_0_of_1000(secu
     assert {name: received[name] for name in targets} == dict.fromkeys(targets, 0)
 
 
-def test_the_recorder_user_cannot_publish(secured: tuple[str, Path]) -> None:
-    endpoint, secrets = secured
-    targets = {"agent-1 state": state_key(FLEET, 1), "gains": gains_key(FLEET), "agent-1 cmd": cmd_key(FLEET, 1)}
-    # the control: agent-1's own key, from an agent-1 session interleaved with the recorder's
+def _recorder_puts(endpoint: str, secrets: Path, targets: dict[str, str]) -> dict[str, int]:
+    """The recorder user puts FORGERIES times on each target key; agent-2 puts on its own key
+    (the control) in between; returns deliveries per target and "control"."""
     received = dict.fromkeys([*targets, "control"], 0)
     lock = threading.Lock()
 
@@ -99,6 +98,8 @@ def test_the_recorder_user_cannot_publish(secured: tuple[str, Path]) -> None:
         subs.append(watcher.declare_subscriber(control, counter("control")))
         wait_until(lambda: agent2.put(control, b"{}") or received["control"] > 0, timeout=10, interval=0.05,
                    what="the subscriptions to reach the router")
+        with lock:
+            received["control"] = 0
         for k in range(FORGERIES):
             for key in targets.values():
                 recorder.put(key, b'{"forged": %d}' % k)
@@ -106,6 +107,14 @@ def test_the_recorder_user_cannot_publish(secured: tuple[str, Path]) -> None:
         wait_until(lambda: received["control"] >= FORGERIES, timeout=30, interval=0.05, what="every control put")
         for sub in subs:
             sub.undeclare()
+    return received
+
+
+def test_the_recorder_user_cannot_publish(secured: tuple[str, Path]) -> None:
+    endpoint, secrets = secured
+    targets = {"agent-1 state": state_key(FLEET, 1), "gains": gains_key(FLEET), "agent-1 cmd": cmd_key(FLEET, 1)}
+    received = _recorder_puts(endpoint, secrets, targets)
+    assert received["control"] >= FORGERIES
     assert {name: received[name] for name in targets} == dict.fromkeys(targets, 0)
 
 
