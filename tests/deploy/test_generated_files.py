@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import fnmatch
 import json
 import re
 import stat
@@ -198,9 +199,18 @@ def test_dockerfile_contract() -> None:
     assert "chown 10001:10001 /runs" in runs  # the volume is initialised with this owner
 
 
+def _packaged() -> set[str]:
+    """The packages a non-editable ``pip install .`` carries: every directory with an
+    ``__init__.py`` matched by pyproject's ``[tool.setuptools.packages.find] include``."""
+    include = tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"]["find"]["include"]
+    found = {".".join(i.parent.relative_to(REPO).parts) for i in REPO.glob("*/**/__init__.py")}
+    return {p for p in found if any(fnmatch.fnmatchcase(p, pat) for pat in include)}
+
+
 def test_dockerfile_copies_every_package_and_nothing_ignored() -> None:
     pyproject = tomllib.loads((REPO / "pyproject.toml").read_text())
-    packages = {p.split(".")[0] for p in pyproject["tool"]["setuptools"]["packages"]}
+    packages = {p.split(".")[0] for p in _packaged()}
+    assert {"formation", "protocols", "shapeform", "agent", "bridge", "recorder"} <= packages
     copied: set[str] = set()
     for word, rest in _instructions():
         if word == "COPY":
@@ -236,13 +246,12 @@ def test_dockerfile_requirements_step_runs(tmp_path: Path) -> None:
 def test_pip_install_dot_gets_every_subpackage() -> None:
     """The image runs a non-editable ``pip install .``: a package missing from pyproject's
     list is absent there (the venv's editable install hides it) and the CLI cannot start."""
-    pyproject = tomllib.loads((REPO / "pyproject.toml").read_text())
-    listed = set(pyproject["tool"]["setuptools"]["packages"])
-    found = set()
-    for top in {p.split(".")[0] for p in listed}:
-        for init in (REPO / top).rglob("__init__.py"):
-            found.add(".".join(init.parent.relative_to(REPO).parts))
+    listed = _packaged()
+    tops = {"formation", "protocols", "scenario", "agent", "coordinator", "localizer", "bridge", "recorder", "shapeform"}
+    found = {".".join(i.parent.relative_to(REPO).parts) for top in tops for i in (REPO / top).rglob("__init__.py")}
+    assert "shapeform.analysis" in found
     assert found <= listed, (
-        f"not in pyproject.toml [tool.setuptools] packages, so not in the Docker image: "
-        f"{sorted(found - listed)}"
+        f"not matched by pyproject.toml [tool.setuptools.packages.find] include, so not in the "
+        f"Docker image: {sorted(found - listed)}"
     )
+    assert not any(p.startswith(("tests", "benchmarks")) for p in listed)
