@@ -11,6 +11,7 @@ The run directory (default ``runs/<timestamp>``) holds each child's log, the mer
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import signal
 import sys
@@ -20,7 +21,7 @@ from typing import Any
 
 from bridge.errors import BridgeError
 from formation import FormationError
-from protocols.bus import BusConfig, open_session
+from protocols.bus import ENV_VARS, BusConfig, open_session
 from protocols.errors import ProtocolError
 from protocols.security import read_password
 from scenario import Scenario, ScenarioError
@@ -33,6 +34,7 @@ from shapeform.observer import Observer
 from shapeform.progress import Progress
 from shapeform.report import format_metrics
 from shapeform.secure import LAUNCHER_USER, SecureRun, prepare_secure
+from shapeform.tls import TlsError, TlsRun, prepare_tls, tls_endpoint
 
 __all__ = ["register", "run", "scenario_argv", "fleet_specs", "free_endpoint"]
 
@@ -45,6 +47,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     add_scenario_args(p, mode=True)
     p.add_argument("--json", action="store_true", help="print one JSON object of metrics")
     p.add_argument("--secure", action="store_true", help="router with user/password auth and an ACL")
+    p.add_argument("--tls", action="store_true",
+                   help="TLS links: a CA and router certificate made for this run (RUN_DIR/tls, needs openssl)")
     p.add_argument("--fleet", help="key space shapeform/<fleet>/... (default: the scenario name)")
     p.add_argument("--run-dir", dest="run_dir", type=Path, help="logs and results (default runs/<timestamp>)")
     p.add_argument("--router", metavar="ENDPOINT", help="router listen endpoint (default: a free loopback port)")
@@ -93,11 +97,19 @@ def fleet_specs(scenario: Scenario, scenario_args: tuple[str, ...], *, endpoint:
     return specs
 
 
-def _observer_bus(endpoint: str, secure: SecureRun | None) -> BusConfig:
+def _observer_bus(endpoint: str, secure: SecureRun | None, tls: TlsRun | None = None) -> BusConfig:
+    ca = None if tls is None else str(tls.ca)
     if secure is None:
-        return BusConfig(mode="client", connect=(endpoint,))
+        return BusConfig(mode="client", connect=(endpoint,), tls_root_ca=ca)
     password = read_password(secure.password_file(LAUNCHER_USER), user=LAUNCHER_USER)
-    return BusConfig(mode="client", connect=(endpoint,), user=LAUNCHER_USER, password=password)
+    return BusConfig(mode="client", connect=(endpoint,), user=LAUNCHER_USER, password=password, tls_root_ca=ca)
+
+
+def _with_tls(spec: ChildSpec, tls: TlsRun) -> ChildSpec:
+    """The router listens with the run's certificate; every client trusts the run's CA."""
+    if spec.phase == PHASE_ROUTER:
+        return dataclasses.replace(spec, args=(*spec.args, "--config", str(tls.router_config)))
+    return dataclasses.replace(spec, env={**spec.env, ENV_VARS["config_file"]: str(tls.client_config)})
 
 
 def _wait_run(launcher: Launcher, observer: Observer, progress: Progress, *, timeout: float) -> str | None:
@@ -155,6 +167,11 @@ def run(args: argparse.Namespace) -> int:
     run_dir = args.run_dir or Path("runs") / time.strftime("%Y%m%d-%H%M%S")
     run_dir.mkdir(parents=True, exist_ok=True)
     endpoint = args.router or free_endpoint()
+    try:
+        tls = prepare_tls(run_dir) if args.tls else None
+        endpoint = endpoint if tls is None else tls_endpoint(endpoint)
+    except TlsError as exc:
+        return fail(str(exc))
     secure = prepare_secure(run_dir, fleet=fleet, n_agents=scenario.n) if args.secure else None
     specs = fleet_specs(scenario, scenario_argv(args), endpoint=endpoint, fleet=fleet, secure=secure)
     if args.record is not None:
@@ -171,12 +188,14 @@ def run(args: argparse.Namespace) -> int:
                               env={} if secure is None else secure.child_env("bridge"))
     except BridgeError as exc:
         return fail(str(exc))
+    if tls is not None:
+        specs = [_with_tls(s, tls) for s in specs]
     timeout = args.timeout or 60.0 + 5.0 * scenario.control.duration
     progress = Progress(sys.stderr)
     with progress.signals(), Launcher(run_dir, grace_s=args.grace, before_line=progress.clear) as launcher:
         try:
             launcher.start_all([s for s in specs if s.phase == PHASE_ROUTER], stop=progress.stop)
-            with open_session(_observer_bus(endpoint, secure), retry_s=10.0) as session, \
+            with open_session(_observer_bus(endpoint, secure, tls), retry_s=10.0) as session, \
                     Observer(session, scenario, fleet=fleet) as observer:
                 launcher.start_all([s for s in specs if s.phase > PHASE_ROUTER], stop=progress.stop)
                 problem = _wait_run(launcher, observer, progress, timeout=timeout)
