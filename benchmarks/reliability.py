@@ -38,8 +38,8 @@ __all__ = ["main"]
 E1 = REPO / "scenarios" / "paper-e1.toml"
 E4 = REPO / "scenarios" / "paper-e4.toml"
 #: Slower gain (converges in ~11 s instead of 2.8 s) so that faults land while the formation moves.
-FAULT_ARGS = ("--mode", "realtime", "--duration", "22", "--gain", "0.25")
-FAULT_WINDOW_S = (1.0, 10.0)
+FAULT_ARGS = ("--mode", "realtime", "--duration", "30", "--gain", "0.25")
+FAULT_WINDOW_S = (1.0, 12.0)
 TRIALS_PER_RUN = 4
 SECTIONS = ("fuzz", "scenarios", "security", "faults", "services", "soak")
 

@@ -20,7 +20,7 @@ child arguments).
 """
 
 FAULT_NOTE = """
-Set-up: paper E1 in realtime at 50 Hz (`--gain 0.25 --duration 22`, so the formation is still
+Set-up: paper E1 in realtime at 50 Hz (`--gain 0.25 --duration 30`, so the formation is still
 moving when the faults land; it converges in ~11 s without faults), {per_run} faults per run at
 random moments between {w0:g} and {w1:g} s, victims drawn at random. Times are wall-clock at
 an observer on the bus: **time to HOLD** from the signal to the last affected agent's first
@@ -44,14 +44,15 @@ def _ms(values: list[float]) -> str:
 
 
 def _fault_table(faults: dict[str, Any]) -> list[str]:
-    out = ["| fault | trials | time to HOLD p50 / max (ms) | HOLD ticks max | time to resume p50 / max (ms) "
+    out = ["| fault | trials (failed) | time to HOLD p50 / max (ms) | HOLD ticks max | time to resume p50 / max (ms) "
            "| converged runs | stale applied | exit codes |", "|---|---|---|---|---|---|---|---|"]
     for fault, runs in faults.items():
         trials = [t for r in runs for t in r["trials"]]
         ticks = [t["hold_ticks"] for t in trials if t.get("hold_ticks") is not None]
         conv = sum(1 for r in runs if r["converged"])
         codes = {c for r in runs for c in r["codes"].values()}
-        out.append(f"| {fault} | {len(trials)} | {_ms([t['hold_s'] for t in trials])} | "
+        failed = sum(1 for t in trials if t.get("extra", {}).get("error"))
+        out.append(f"| {fault} | {len(trials)} ({failed}) | {_ms([t['hold_s'] for t in trials])} | "
                    f"{max(ticks) if ticks else '–'} | {_ms([t['resume_s'] for t in trials])} | "
                    f"{conv}/{len(runs)} | {sum(r['stale_applied'] for r in runs)} | {sorted(codes)} |")
     return out

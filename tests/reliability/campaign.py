@@ -67,8 +67,11 @@ class CommandTap:
         with self.lock:
             return [(r, c) for r, c in self.cmds if r >= t and c.agent == agent]
 
-    def first(self, t: float, agent: int, *, hold: bool) -> tuple[float, Command] | None:
-        return next(((r, c) for r, c in self.after(t, agent) if c.hold == hold), None)
+    def first(self, t: float, agent: int, *, hold: bool, needle: str = "") -> tuple[float, Command] | None:
+        """The first Command of ``agent`` received at or after ``t`` with this hold flag (and,
+        for a HOLD, a reason containing ``needle``: a HOLD for another cause does not count)."""
+        return next(((r, c) for r, c in self.after(t, agent) if c.hold == hold and needle in (c.reason or "")),
+                    None)
 
     def stale_applied(self) -> int:
         k = self.sc.bus.stale_ticks
@@ -168,13 +171,14 @@ def _affected(run: Run, victim: str) -> list[int]:
     return list(range(1, run.sc.n + 1))
 
 
-def _wait_first(run: Run, t: float, agents: list[int], *, hold: bool, timeout: float) -> list[tuple[float, Command]]:
+def _wait_first(run: Run, t: float, agents: list[int], *, hold: bool, timeout: float,
+                needle: str = "") -> list[tuple[float, Command]]:
     found: dict[int, tuple[float, Command]] = {}
 
     def done() -> bool:
         for a in agents:
             if a not in found:
-                hit = run.tap.first(t, a, hold=hold)
+                hit = run.tap.first(t, a, hold=hold, needle=needle)
                 if hit is not None:
                     found[a] = hit
         return len(found) == len(agents)
@@ -200,7 +204,8 @@ def trial(run: Run, fault: str, rng: random.Random, *, pause_s: tuple[float, flo
         out.resume_s = max(r for r, _ in hits) - t_back
         out.extra["reconnect_s"] = out.resume_s
         return out
-    hits = _wait_first(run, t_sig, agents, hold=True, timeout=20)
+    needle = victim if kind == "agent" else "gains"  # "stale state from agent-2 ...", "no gains for 3 ticks"
+    hits = _wait_first(run, t_sig, agents, hold=True, timeout=20, needle=needle)
     out.hold_s = max(r for r, _ in hits) - t_sig
     if kind == "agent":
         last = run.obs.newest_state(int(victim.split("-")[1]))
@@ -219,6 +224,15 @@ def trial(run: Run, fault: str, rng: random.Random, *, pause_s: tuple[float, flo
     return out
 
 
+def _recover(run: Run) -> None:
+    """After a failed trial: SIGCONT everything stopped, start whatever is dead, so the run goes on."""
+    for name, child in list(run.children.items()):
+        if child.proc.poll() is None:
+            child.proc.send_signal(signal.SIGCONT)
+        elif name == "router":
+            run.start_router()
+
+
 def run_fault(scenario_path: Path, args: tuple[str, ...], fault: str, *, trials: int, rng: random.Random,
               window: tuple[float, float], log: Callable[[str], None] = print) -> dict[str, Any]:
     """One run with ``trials`` injections of ``fault`` at random moments within ``window`` (s)."""
@@ -230,7 +244,11 @@ def run_fault(scenario_path: Path, args: tuple[str, ...], fault: str, *, trials:
         for k in range(trials):
             slot = window[0] + (window[1] - window[0]) * (k + rng.random()) / trials
             time.sleep(max(0.0, slot - (time.monotonic() - t0)))  # random timing of the fault
-            results.append(trial(run, fault, rng))
+            try:
+                results.append(trial(run, fault, rng))
+            except TimeoutError as exc:  # reported as a failed trial, never dropped
+                results.append(Trial(fault, "?", extra={"error": str(exc)[:300]}))
+                _recover(run)
             log(f"  {fault}: {results[-1]}")
         codes = run.wait_done(timeout=sc.control.duration * 3 + 60)
         err = run.final_shape_error()
