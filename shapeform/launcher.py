@@ -82,6 +82,7 @@ class Child:
         self.pid = proc.pid
         self.ready = threading.Event()
         self.terminated_by_us = False
+        self.replaced = False  # restarted (``Launcher.restart_failed``): a newer Child stands for it
         self._regex = re.compile(spec.ready) if spec.ready else None
         if self._regex is None:
             self.ready.set()
@@ -132,6 +133,8 @@ class Launcher:
         self._lock = threading.Lock()
         self._files: dict[str, TextIO] = {}
         self._merged = open(self.run_dir / "up.log", "a", encoding="utf-8")  # noqa: SIM115 (closed in close())
+        #: name -> how often ``restart_failed`` started it again.
+        self.restarts: dict[str, int] = {}
 
     def _sink(self, name: str, line: str) -> None:
         with self._lock:
@@ -193,13 +196,33 @@ class Launcher:
         out = []
         for c in self.children:
             code = c.poll()
-            if code not in (None, 0) and not c.terminated_by_us:
+            if code not in (None, 0) and not c.terminated_by_us and not c.replaced:
                 out.append((c.spec.name, code))
+        return out
+
+    def restart_failed(self, *, limit: int = 5) -> list[str]:
+        """Start again every child in :meth:`failed` (``up --restart on-failure``), at most
+        ``limit`` times per name; returns the names restarted now. A restarted agent or
+        coordinator resumes from the fleet's snapshot; clients reconnect to a restarted router."""
+        out = []
+        for c in list(self.children):
+            code = c.poll()
+            if code in (None, 0) or c.terminated_by_us or c.replaced:
+                continue
+            count = self.restarts.get(c.spec.name, 0)
+            if count >= limit:
+                continue
+            self.restarts[c.spec.name] = count + 1
+            c.replaced = True
+            c.join_logs(0.5)
+            self.note(f"{c.spec.name} (pid {c.pid}) exited with code {code}; restarting it ({count + 1}/{limit})")
+            self.start(c.spec)
+            out.append(c.spec.name)
         return out
 
     def finishers_done(self) -> bool:
         """True when every child marked ``finishes`` has exited."""
-        return all(c.poll() is not None for c in self.children if c.spec.finishes)
+        return all(c.poll() is not None for c in self.children if c.spec.finishes and not c.replaced)
 
     def stop_all(self, *, above: int = -1) -> None:
         """SIGTERM every running child of a phase > ``above`` (latest phase first), SIGKILL

@@ -53,6 +53,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--run-dir", dest="run_dir", type=Path, help="logs and results (default runs/<timestamp>)")
     p.add_argument("--router", metavar="ENDPOINT", help="router listen endpoint (default: a free loopback port)")
     p.add_argument("--timeout", type=float, help="give up after this many seconds (default 60 + 5 x duration)")
+    p.add_argument("--restart", choices=("no", "on-failure"), default="no",
+                   help="on-failure: start a child again when it exits non-zero or dies of a signal "
+                        "the launcher did not send (at most 5 times each; default no)")
     p.add_argument("--grace", type=float, default=5.0, help="seconds between SIGTERM and SIGKILL (default 5)")
     p.add_argument("--record", type=Path, metavar="RUN.mcap", help="also run the recorder: every bus sample into this MCAP file")
     p.add_argument("--mavlink", metavar="URL", help="also run the bridge to autopilots at this pymavlink URL (tlog in the run dir)")
@@ -112,10 +115,13 @@ def _with_tls(spec: ChildSpec, tls: TlsRun) -> ChildSpec:
     return dataclasses.replace(spec, env={**spec.env, ENV_VARS["config_file"]: str(tls.client_config)})
 
 
-def _wait_run(launcher: Launcher, observer: Observer, progress: Progress, *, timeout: float) -> str | None:
+def _wait_run(launcher: Launcher, observer: Observer, progress: Progress, *, timeout: float,
+              restart: bool = False) -> str | None:
     """Until the coordinator and agents are done; returns why it stopped early, or None."""
     deadline = time.monotonic() + timeout
     while not launcher.finishers_done():
+        if restart:
+            launcher.restart_failed()
         failed = launcher.failed()
         if failed:
             return "; ".join(f"{name} exited with code {code}" for name, code in failed)
@@ -143,7 +149,7 @@ def _results(args: argparse.Namespace, scenario: Scenario, observer: Observer, r
              launcher: Launcher) -> dict[str, Any]:
     metrics = observer.metrics(law_for(scenario), integrator=f"distributed-{args.mode or scenario.bus.mode}")
     metrics.update(scenario=scenario.name, scenario_hash=scenario.hash, mode=args.mode or scenario.bus.mode,
-                   run_dir=str(run_dir), children=launcher.exit_codes(),
+                   run_dir=str(run_dir), children=launcher.exit_codes(), restarts=dict(launcher.restarts),
                    recording=None if args.record is None else str(args.record))
     (run_dir / "metrics.json").write_text(json.dumps(metrics, indent=1) + "\n", encoding="utf-8")
     (run_dir / "trajectory.json").write_text(json.dumps(observer.trajectory()) + "\n", encoding="utf-8")
@@ -198,7 +204,8 @@ def run(args: argparse.Namespace) -> int:
             with open_session(_observer_bus(endpoint, secure, tls), retry_s=10.0) as session, \
                     Observer(session, scenario, fleet=fleet) as observer:
                 launcher.start_all([s for s in specs if s.phase > PHASE_ROUTER], stop=progress.stop)
-                problem = _wait_run(launcher, observer, progress, timeout=timeout)
+                problem = _wait_run(launcher, observer, progress, timeout=timeout,
+                                    restart=args.restart == "on-failure")
                 if problem is None and scenario.target is not None:
                     _wait_final_estimate(observer, scenario, stop=progress.stop)
                 progress.clear()
