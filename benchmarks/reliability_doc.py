@@ -45,16 +45,18 @@ def _ms(values: list[float]) -> str:
 
 def _fault_table(faults: dict[str, Any]) -> list[str]:
     out = ["| fault | trials (failed) | time to HOLD p50 / max (ms) | HOLD ticks max | time to resume p50 / max (ms) "
-           "| converged runs | stale applied | exit codes |", "|---|---|---|---|---|---|---|---|"]
+           "| converged runs | stale applied | running at ≥ last+3 | exit codes |", "|---|---|---|---|---|---|---|---|---|"]
     for fault, runs in faults.items():
         trials = [t for r in runs for t in r["trials"]]
         ticks = [t["hold_ticks"] for t in trials if t.get("hold_ticks") is not None]
         conv = sum(1 for r in runs if r["converged"])
+        late = [t["extra"]["running_after_stale"] for t in trials if "running_after_stale" in t.get("extra", {})]
         codes = {c for r in runs for c in r["codes"].values()}
         failed = sum(1 for t in trials if t.get("extra", {}).get("error"))
         out.append(f"| {fault} | {len(trials)} ({failed}) | {_ms([t['hold_s'] for t in trials])} | "
                    f"{max(ticks) if ticks else '–'} | {_ms([t['resume_s'] for t in trials])} | "
-                   f"{conv}/{len(runs)} | {sum(r['stale_applied'] for r in runs)} | {sorted(codes)} |")
+                   f"{conv}/{len(runs)} | {sum(r['stale_applied'] for r in runs)} | {sum(late) if late else 'not measured'} | "
+                   f"{sorted(codes)} |")
     return out
 
 

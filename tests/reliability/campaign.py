@@ -210,6 +210,11 @@ def trial(run: Run, fault: str, rng: random.Random, *, pause_s: tuple[float, flo
     if kind == "agent":
         last = run.obs.newest_state(int(victim.split("-")[1]))
         out.hold_ticks = max(c.tick for _, c in hits) - (last.tick if last else 0)
+        # a neighbour late under load skips ticks, so its first HOLD may come after tick last+3;
+        # what must never happen is a running Command for tick >= last+3 (stale_ticks)
+        floor = (last.tick if last else 0) + run.sc.bus.stale_ticks
+        out.extra["running_after_stale"] = sum(1 for a in agents for _, c in run.tap.after(t_sig, a)
+                                               if not c.hold and c.tick >= floor)
     if signum == signal.SIGKILL:
         run.children[victim].proc.wait(timeout=10)
     else:
