@@ -26,6 +26,7 @@ sys.path.insert(0, str(REPO))
 from benchmarks.reliability_doc import write_doc  # noqa: E402
 from tests.reliability.campaign import FAULTS, Run, run_fault  # noqa: E402
 from tests.reliability.services import (  # noqa: E402
+    bridge_trials,
     localizer_trial,
     recorder_trial,
     start_localizer,
@@ -41,7 +42,7 @@ E4 = REPO / "scenarios" / "paper-e4.toml"
 FAULT_ARGS = ("--mode", "realtime", "--duration", "30", "--gain", "0.25")
 FAULT_WINDOW_S = (1.0, 12.0)
 TRIALS_PER_RUN = 4
-SECTIONS = ("fuzz", "scenarios", "security", "faults", "services", "soak")
+SECTIONS = ("fuzz", "scenarios", "security", "faults", "services", "bridge", "soak")
 
 
 def _log(line: str) -> None:
@@ -187,6 +188,8 @@ def main(argv: list[str] | None = None) -> int:
                 results["faults"] = faults(repeats, rng)
             elif section == "services":
                 results["services"] = services(repeats, rng, Path(tmp))
+            elif section == "bridge":
+                results["bridge"] = bridge_trials(E1, Path(tmp) / "bridge", rng, trials=repeats)
             elif section == "fuzz":
                 results["fuzz"] = fuzz()
             elif section == "scenarios":

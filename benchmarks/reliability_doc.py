@@ -148,6 +148,16 @@ def write_doc(res: dict[str, Any], path: Path, *, notes: str = "") -> None:
                                                           w1=FAULT_WINDOW_S[1]), *_fault_table(res["faults"]), ""]
     if "services" in res:
         parts += ["### Service processes", "", *_services(res["services"]), ""]
+    if "bridge" in res:
+        br = res["bridge"]
+        parts += ["### Bridge", "",
+                  "`up --mavlink udpout:... --restart on-failure` (E1 realtime, kinematic agents) streaming to a "
+                  "pymavlink endpoint (tests/bridge/mavlink_sink.py); the bridge SIGKILLed at random moments; "
+                  "the launcher's supervisor starts it again.", "",
+                  "| trials | setpoint gap at the endpoint p50 / max (ms) | agents' HOLD Commands meanwhile | up exit |",
+                  "|---|---|---|---|",
+                  f"| {len(br)} | {_ms([t['gap_s'] for t in br])} | {sum(t['agent_holds'] for t in br)} | "
+                  f"{sorted({t['up_code'] for t in br})} |", ""]
     if "fuzz" in res:
         parts += ["## Fuzzing", "",
                   "Hypothesis, random timing irrelevant (in-process): each payload enters through the process's real "

@@ -130,7 +130,7 @@ def _wait_run(launcher: Launcher, observer: Observer, progress: Progress, *, tim
         if time.monotonic() > deadline:
             return f"timed out after {timeout:.0f} s"
         progress.show(observer.progress())
-        progress.stop.wait(0.2)
+        progress.stop.wait(0.05 if restart else 0.2)  # a crashed child is started again sooner
     failed = launcher.failed()
     return "; ".join(f"{name} exited with code {code}" for name, code in failed) if failed else None
 

@@ -102,3 +102,47 @@ def up_sigterm_trial(scenario: Path, run_dir: Path, rng: random.Random, *, after
     return {"code": code, "exit_s": exit_s, "children": len(pids), "alive_after": len(alive),
             "killed_after_grace": len(child_codes), "mcap_complete": not rf.truncated,
             "messages": rf.message_count}
+
+
+def bridge_trials(scenario: Path, run_dir: Path, rng: random.Random, *, trials: int) -> list[dict[str, Any]]:
+    """``up --mavlink URL --restart on-failure`` (realtime, kinematic agents) streaming to a
+    pymavlink endpoint; the bridge is SIGKILLed ``trials`` times at random moments. Per trial:
+    the gap in SET_POSITION_TARGET_LOCAL_NED at the endpoint (kill to the restarted bridge's
+    first setpoint) and the agents' HOLD Commands meanwhile (expected 0)."""
+    from protocols.bus import BusConfig, open_session
+    from scenario import load_scenario
+    from tests.bridge.mavlink_sink import MavlinkSink
+    from tests.helpers import free_port
+    from tests.reliability.campaign import CommandTap
+
+    duration = 6 * trials + 10
+    sc = load_scenario(scenario, overrides={"mode": "realtime", "duration": float(duration)})
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    out: list[dict[str, Any]] = []
+    with MavlinkSink(lifetime=duration + 120) as sink:
+        child = spawn(shapeform_cmd("up", str(scenario), "--mode", "realtime", "--duration", str(duration),
+                                    "--mavlink", sink.bridge_url, "--router", endpoint, "--restart", "on-failure",
+                                    "--run-dir", str(run_dir)), timeout=CHILD_TIMEOUT)
+        log = run_dir / "up.log"
+        try:
+            with open_session(BusConfig(mode="client", connect=(endpoint,)), retry_s=30.0) as session:
+                tap = CommandTap(session, sc, sc.name)
+                wait_until(lambda: log.exists() and log.read_text().count("starting at tick") >= sc.n,
+                           timeout=60, interval=0.05, what="the agents to start ticking")
+                for _ in range(trials):
+                    time.sleep(rng.uniform(1.0, 3.0))  # random timing of the kill
+                    pid = int(re.findall(r"started bridge \(pid (\d+)\)", log.read_text())[-1])
+                    t_kill = time.monotonic()
+                    psutil.Process(pid).kill()
+                    hit = wait_until(lambda t=t_kill: sink.of("SET_POSITION_TARGET_LOCAL_NED", since=t + 0.05),
+                                     timeout=30, interval=0.005, what="setpoints from the restarted bridge")
+                    gap = hit[0].t - t_kill  # type: ignore[index]
+                    holds = sum(1 for a in range(1, sc.n + 1) for _, c in tap.after(t_kill, a) if c.hold)
+                    out.append({"gap_s": gap, "agent_holds": holds})
+                tap.sub.undeclare()
+            code = child.proc.wait(timeout=duration + 60)
+        finally:
+            child.close()
+    for t in out:
+        t["up_code"] = code
+    return out
