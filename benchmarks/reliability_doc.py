@@ -32,6 +32,38 @@ old, over the whole run. Converged: final `shape_error` < 1e-3.
 """
 
 
+NOTES = """## Found and fixed along the way
+
+* `up --mode realtime` on a scenario with a `[target]` exited 2: the localizer refused the
+  `--mode` flag that `up` forwards to every child (fixed; tests/reliability/test_child_args.py
+  checks every forwarded override against every child).
+* There was no supervisor and no TLS: `up --restart on-failure` (shapeform/launcher.py
+  `restart_failed`, at most 5 restarts per child, noted in up.log and `metrics.restarts`) and
+  `up --tls` (shapeform/tls.py: a CA and router certificate made per run with the `openssl`
+  tool, no Python crypto package; the `cryptography` package was not needed) were added.
+
+## How the figures were taken, and their limits
+
+* HOLD is counted only when its reason names the fault (`stale state from agent-<i>`,
+  `no gains for N ticks`); HOLDs for other causes (a late process on a loaded machine) are not
+  attributed to the fault. "HOLD ticks" above 3 happen when a neighbour, late under load, skips
+  ticks: the column "running at ≥ last+3" counts what matters, a running Command for a tick at
+  or after the victim's last State + `stale_ticks` (measured from the campaign runs on; "not
+  measured" where a section ran before that counter existed).
+* Time to resume after a restart includes the new process's Python start-up (imports, session,
+  snapshot query): about 0.7-1 s idle, several seconds when the machine is busy.
+* The machine was shared with other benchmarks during the campaign (2 cores); the realtime
+  figures (and the spread of the maxima) include that load.
+* Not fuzzed: the agent's `agent/<i>/vehicle` feedback key (MAVLink vehicle model only; it goes
+  through the same `Inbox`) and the recorder, which stores every sample, valid or not (counted
+  as malformed, see tests/recorder).
+* Bridge restarts "within 1 s": see the bridge table; the restart includes the bridge's Python
+  start-up and the launcher's 50 ms poll.
+* Reproduce: `.venv/bin/python benchmarks/reliability.py --repeats 20` (about 45 min with the
+  30-minute soak; `--soak-seconds 120` for a short one, `--quick` for 4 trials per fault).
+"""
+
+
 def _pct(values: list[float], q: float) -> float:
     return statistics.quantiles(values, n=100, method="inclusive")[int(q) - 1] if len(values) > 1 else values[0]
 
@@ -188,6 +220,5 @@ def write_doc(res: dict[str, Any], path: Path, *, notes: str = "") -> None:
                   "owner-only: credentials, secrets/*, router.json5).", ""]
     if "soak" in res:
         parts += ["## Soak", "", *_soak(res["soak"]), ""]
-    if notes:
-        parts += [notes]
+    parts += [notes or NOTES]
     path.write_text("\n".join(parts) + "\n", encoding="utf-8")
