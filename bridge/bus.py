@@ -180,7 +180,7 @@ class BridgeBus:
                 _log.warning("not published on %s: %s", key, exc)
 
     def close(self) -> None:
-        """Stop receiving commands, then publish what is queued (up to 2 s)."""
+        """Stop receiving commands, then publish what is queued (up to 1 s)."""
         self._sub.undeclare()
         self.outbox.close()
 

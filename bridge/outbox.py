@@ -13,6 +13,7 @@ from __future__ import annotations
 import logging
 import queue
 import threading
+import time
 from typing import Protocol
 
 from protocols.messages import Message
@@ -66,13 +67,18 @@ class Outbox:
             if self.errors <= 10:
                 _log.warning("not published on %s: %r", key, exc)
 
-    def close(self, *, timeout: float = 2.0) -> None:
-        """Publish what is queued (for up to ``timeout`` s), then stop the worker."""
+    def close(self, *, timeout: float = 1.0) -> None:
+        """Publish what is queued for up to ``timeout`` s in all, then leave the worker.
+
+        Bounded, so that a stopping bridge exits well within a launcher's SIGTERM grace
+        even when the bus is congested (the worker is a daemon thread).
+        """
         if self._thread is None:
             return
+        deadline = time.monotonic() + timeout
         try:
             self._queue.put(_STOP, timeout=timeout)
         except queue.Full:
             pass
-        self._thread.join(timeout)
+        self._thread.join(max(0.0, deadline - time.monotonic()))
         self._thread = None
