@@ -140,9 +140,14 @@ def run_realtime(run: AgentRun) -> int | None:
         if not _sleep_until(run, t_k):
             return None
         behind = (run.cfg.clocks.wall_ns() - epoch_ns) // dt_ns - tick
-        if behind > 0:  # overran: the vehicle kept its last velocity meanwhile
+        if behind > 0:  # overran (late, or stopped): the vehicle kept its last velocity only
+            # until that command went stale (stale_ticks), then held, as an autopilot does whose
+            # setpoint stream stops; never the stale command for the whole gap
             vx, vy = run.vehicle.velocity()
-            run.vehicle.apply(vx, vy, dt=behind * run.dt)
+            keep = min(int(behind), run.cfg.scenario.bus.stale_ticks)
+            run.vehicle.apply(vx, vy, dt=keep * run.dt)
+            if behind > keep:
+                run.vehicle.apply(0.0, 0.0, dt=(behind - keep) * run.dt)
             _log.warning("%s: %d tick(s) late at tick %d; skipping ahead", run.sender, behind, tick)
             tick += int(behind)
             continue

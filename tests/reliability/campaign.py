@@ -14,6 +14,7 @@ Measured per trial (wall-clock, this process's receive times):
 
 from __future__ import annotations
 
+import math
 import random
 import signal
 import threading
@@ -29,7 +30,7 @@ from formation.metrics import shape_error
 from protocols.bus import BusConfig, Received, Receiver, open_session, subscribe
 from protocols.codec import Inbox
 from protocols.keys import all_agents_wildcard
-from protocols.messages import Command
+from protocols.messages import Command, State
 from scenario import Scenario, load_scenario
 from shapeform.observer import Observer
 from tests.helpers import Child, free_port, shapeform_cmd, spawn, wait_until
@@ -187,6 +188,22 @@ def _wait_first(run: Run, t: float, agents: list[int], *, hold: bool, timeout: f
     return [found[a] for a in agents]
 
 
+def stop_drift(run: Run, before: State, *, timeout: float = 10.0) -> dict[str, float]:
+    """How far a stopped agent's vehicle moved over the stop: from its last State before
+    SIGCONT to its first one after, against the most its last command may move it
+    (``stale_ticks + 1`` ticks at its last velocity; after that the command is stale)."""
+    agent = before.agent
+    wait_until(lambda: (s := run.obs.newest_state(agent)) is not None and s.tick > before.tick, timeout=timeout,
+               interval=0.005, what=f"agent-{agent}'s State after SIGCONT")
+    with run.obs._lock:  # the Observer's samples: (tick, agent) -> (x, y)
+        tick = min(k for (k, a) in run.obs._pos if a == agent and k > before.tick)
+        first = run.obs._pos[(tick, agent)]
+    drift = math.hypot(first[0] - before.x, first[1] - before.y)
+    speed = math.hypot(before.vx, before.vy)
+    bound = speed * (run.sc.bus.stale_ticks + 1) * run.sc.control.dt + 1e-9
+    return {"drift_m": drift, "drift_bound_m": bound}
+
+
 def trial(run: Run, fault: str, rng: random.Random, *, pause_s: tuple[float, float] = (0.4, 1.2)) -> Trial:
     """Inject ``fault`` once now, measure it, and leave the run running again."""
     kind, signum, recovery = FAULTS[fault]
@@ -223,7 +240,10 @@ def trial(run: Run, fault: str, rng: random.Random, *, pause_s: tuple[float, flo
     if recovery == "restart":
         run.start(victim)
     else:
+        before = run.obs.newest_state(int(victim.split("-")[1])) if kind == "agent" else None
         run.signal(victim, signal.SIGCONT)
+        if before is not None:
+            out.extra.update(stop_drift(run, before))
     hits = _wait_first(run, t_back, agents, hold=False, timeout=60)
     out.resume_s = max(r for r, _ in hits) - t_back
     return out
