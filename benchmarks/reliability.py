@@ -49,9 +49,9 @@ def _log(line: str) -> None:
     print(line, file=sys.stderr, flush=True)
 
 
-def faults(repeats: int, rng: random.Random) -> dict[str, Any]:
+def faults(repeats: int, rng: random.Random, only: list[str] | None = None) -> dict[str, Any]:
     out: dict[str, Any] = {}
-    for fault in FAULTS:
+    for fault in only or FAULTS:
         runs = []
         for _ in range(math.ceil(repeats / TRIALS_PER_RUN)):
             r = run_fault(E1, FAULT_ARGS, fault, trials=TRIALS_PER_RUN, rng=rng, window=FAULT_WINDOW_S, log=_log)
@@ -170,6 +170,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="4 trials per fault, a 60 s soak")
     ap.add_argument("--soak-seconds", type=float, default=1800.0, help="soak length, s (default 1800)")
     ap.add_argument("--only", nargs="*", choices=SECTIONS, help="run only these sections")
+    ap.add_argument("--fault", action="append", choices=list(FAULTS),
+                    help="with --only faults: run only this fault (repeatable); the others' results are kept")
     ap.add_argument("--out", type=Path, default=REPO / "docs" / "RELIABILITY.md")
     ap.add_argument("--seed", type=int, default=2026)
     args = ap.parse_args(argv)
@@ -185,7 +187,7 @@ def main(argv: list[str] | None = None) -> int:
             t0 = time.monotonic()
             _log(f"== {section}")
             if section == "faults":
-                results["faults"] = faults(repeats, rng)
+                results["faults"] = {**results.get("faults", {}), **faults(repeats, rng, args.fault)}
             elif section == "services":
                 results["services"] = services(repeats, rng, Path(tmp))
             elif section == "bridge":

@@ -76,12 +76,14 @@ def _ms(values: list[float]) -> str:
 
 
 def _fault_table(faults: dict[str, Any]) -> list[str]:
+    notes: list[str] = []
     out = ["| fault | trials (failed) | time to HOLD p50 / max (ms) | HOLD ticks max | time to resume p50 / max (ms) "
            "| converged runs | stale applied | running at ≥ last+3 | exit codes |", "|---|---|---|---|---|---|---|---|---|"]
     for fault, runs in faults.items():
         trials = [t for r in runs for t in r["trials"]]
         ticks = [t["hold_ticks"] for t in trials if t.get("hold_ticks") is not None]
         conv = sum(1 for r in runs if r["converged"])
+        drift = [t["extra"] for t in trials if "drift_m" in t.get("extra", {})]
         late = [t["extra"]["running_after_stale"] for t in trials if "running_after_stale" in t.get("extra", {})]
         codes = {c for r in runs for c in r["codes"].values()}
         failed = sum(1 for t in trials if t.get("extra", {}).get("error"))
@@ -89,7 +91,12 @@ def _fault_table(faults: dict[str, Any]) -> list[str]:
                    f"{max(ticks) if ticks else '–'} | {_ms([t['resume_s'] for t in trials])} | "
                    f"{conv}/{len(runs)} | {sum(r['stale_applied'] for r in runs)} | {sum(late) if late else 'not measured'} | "
                    f"{sorted(codes)} |")
-    return out
+        if drift:
+            over = sum(1 for d in drift if d["drift_m"] > d["drift_bound_m"])
+            notes.append(f"{fault}: the stopped agent's vehicle moved at most {max(d['drift_m'] for d in drift):.4f} m "
+                         f"over a stop; {over} of {len(drift)} stops beyond the stale bound "
+                         "(last speed x (stale_ticks + 1) ticks).")
+    return out + ([""] + [f"* {n}" for n in notes] if notes else [])
 
 
 def _services(sv: dict[str, Any]) -> list[str]:
