@@ -16,7 +16,6 @@ its own ``u_i`` from ``w`` and its 1- and 2-hop neighbours (DESIGN.md §2).
 from __future__ import annotations
 
 import numpy as np
-import scipy.sparse as sp
 
 from formation.graph import FormationGraph
 from formation.rigidity import half_sq_lengths, rigidity_transpose_apply
@@ -44,6 +43,10 @@ class VaryingScaleOperator:
     def __init__(self, graph: FormationGraph, sbar: np.ndarray) -> None:
         self.graph = graph
         self.sbar = np.asarray(sbar, dtype=float)
+        # scipy.sparse is imported here, by the processes that build the operator (the
+        # coordinator, the simulator): an agent never does, and saves ~20 MB of RSS.
+        import scipy.sparse as sp
+
         self.d_hat = shape_matrix_d_hat(graph, self.sbar)
         self.d_hat_t = sp.csr_matrix(self.d_hat.T)
         s_hat = np.zeros(graph.n_tri)

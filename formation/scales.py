@@ -13,11 +13,15 @@ vertex with third side ``g``, ``(R R^T)_{kl} = r_k + r_l - r_g`` (cosine law).
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-import scipy.sparse as sp
 
 from formation.graph import FormationGraph
 from formation.rigidity import half_sq_lengths, rigidity_matrix
+
+if TYPE_CHECKING:
+    import scipy.sparse as sp
 
 __all__ = [
     "optimal_constant_scale",
@@ -51,6 +55,8 @@ def shape_matrix_d_hat(graph: FormationGraph, sbar: np.ndarray) -> sp.csr_matrix
     rows = np.concatenate([np.arange(m), k, k, k])
     cols = np.concatenate([np.arange(m), k, l, g])
     vals = np.concatenate([4.0 * sbar, sbar[l], sbar[l], -sbar[l]])
+    import scipy.sparse as sp  # at call time: see formation.laws.VaryingScaleOperator
+
     return sp.csr_matrix((vals, (rows, cols)), shape=(t, t))
 
 
