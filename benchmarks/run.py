@@ -66,7 +66,7 @@ QUICK = Plan(w_sizes=(10, 100), lockstep_sizes=(4, 20), lockstep_ticks=300, lock
 def _lockstep(plan: Plan, tmp: Path) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for n in plan.lockstep_sizes:
-        ticks = plan.lockstep_ticks if n <= 20 else max(200, plan.lockstep_ticks // 3)
+        ticks = plan.lockstep_ticks if n <= 20 else max(150, plan.lockstep_ticks // 6)  # n = 50: ~6 ticks/s
         runs, loads = perf_common.repeat(lambda n=n, t=ticks: runtime.lockstep_rate(tmp, n, ticks=t),
                                          plan.lockstep_repeats)
         out[str(n)] = {"median": perf_common.median(r["ticks_per_s"] for r in runs),
@@ -161,7 +161,7 @@ def _figures(details: dict[str, Any]) -> dict[str, Any]:
         return fn(details[section]) if section in details else None
 
     rt = details.get("realtime20", {}).get("runs", [])
-    rss = [r["agent_rss_mb"] for r in rt if r.get("agent_rss_mb") == r.get("agent_rss_mb")]
+    rss = [r["agent_rss_mb"] for r in rt[:1] if r.get("agent_rss_mb") == r.get("agent_rss_mb")]  # smallest n; all n in the page
     return {
         "w_eval_ms": get("w_eval", lambda d: d["ms"]),
         "lockstep_ticks_per_s": get("lockstep", lambda d: {n: v["median"] for n, v in d.items()}),
