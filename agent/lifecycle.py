@@ -5,7 +5,6 @@
 * :class:`Presence` — who is alive, from the liveliness tokens ``shapeform/<fleet>/alive/*``.
 * :class:`Clocks` — the injected clocks: monotonic seconds for timeouts, wall-clock ns
   for headers and the realtime tick grid.
-* :class:`ExpressPublisher` — ``protocols.bus.Publisher`` with zenoh's ``express`` flag.
 """
 
 from __future__ import annotations
@@ -21,11 +20,9 @@ from typing import Any
 
 import zenoh
 
-from protocols.bus import Publisher, watch_liveliness
-from protocols.codec import encode
-from protocols.messages import Message, schema_name
+from protocols.bus import watch_liveliness
 
-__all__ = ["Clocks", "StopFlag", "Presence", "ExpressPublisher", "stop_on_signals"]
+__all__ = ["Clocks", "StopFlag", "sleep_until", "Presence", "stop_on_signals"]
 
 
 @dataclass(frozen=True)
@@ -54,6 +51,16 @@ class StopFlag:
     def wait(self, timeout: float) -> bool:
         """Sleep up to ``timeout`` s; True as soon as a stop was requested."""
         return self._event.wait(max(0.0, timeout))
+
+
+def sleep_until(clocks: Clocks, stop: StopFlag, t_ns: int) -> bool:
+    """Sleep until wall-clock ``t_ns`` (ns since the epoch); False when a stop came first."""
+    while True:
+        left = (t_ns - clocks.wall_ns()) / 1e9
+        if left <= 0:
+            return not stop.is_set()
+        if stop.wait(min(left, 0.1)):
+            return False
 
 
 @contextmanager
@@ -124,24 +131,3 @@ class Presence:
 
     def __exit__(self, *_exc: object) -> None:
         self.close()
-
-
-class ExpressPublisher(Publisher):
-    """``protocols.bus.Publisher`` whose zenoh publishers are ``express`` (not batched).
-
-    Zenoh batches small messages by default; on one machine that put a State -> Gains ->
-    Command round trip at ~250 us per hop pair instead of ~75 us (measured with 300-byte
-    payloads through a router). Same encoding and congestion control as the base class.
-    TODO(protocols): an ``express`` option on protocols.bus.Publisher would replace this.
-    """
-
-    def put(self, key: str, msg: Message) -> None:
-        payload = encode(msg)
-        publisher = self._publishers.get(key)
-        if publisher is None:
-            encoding = zenoh.Encoding.APPLICATION_JSON.with_schema(schema_name(type(msg)))
-            publisher = self._session.declare_publisher(
-                key, encoding=encoding, congestion_control=self._congestion, express=True
-            )
-            self._publishers[key] = publisher
-        publisher.put(payload)

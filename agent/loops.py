@@ -11,12 +11,12 @@ import zenoh
 
 from agent.bearing_sensor import BearingSensor, BearingSensorError
 from agent.core import AgentCore, Inputs, gains_problem
-from agent.lifecycle import ExpressPublisher, Presence
+from agent.lifecycle import Presence
 from agent.mavlink_vehicle import open_vehicle
 from agent.snapshot import Snapshot, query_snapshot
 from agent.ticks import run_lockstep, run_realtime
 from agent.vehicle import Vehicle, make_vehicle
-from protocols.bus import Received, Receiver, declare_liveliness, subscribe
+from protocols.bus import Publisher, Received, Receiver, declare_liveliness, subscribe
 from protocols.codec import Inbox, Stamper
 from protocols.keys import (
     agent_sender,
@@ -65,7 +65,7 @@ class AgentRun:
         self.await_tick: int | None = None
         self.hold_reason: str | None = None
         self._last_status = -1e9
-        self._pub = ExpressPublisher(session)
+        self._pub = Publisher(session, express=True)
         self._subs = [
             subscribe(session, state_key(config.fleet, j), Receiver(self.inbox, self._on_state))
             for j in self.core.neighbours

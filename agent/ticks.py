@@ -10,6 +10,7 @@ import logging
 from typing import TYPE_CHECKING
 
 from agent.core import Inputs
+from agent.lifecycle import sleep_until
 
 if TYPE_CHECKING:
     from agent.loops import AgentRun
@@ -100,15 +101,6 @@ def _dt_ns(run: AgentRun) -> int:
     return int(round(run.dt * 1e9))
 
 
-def _sleep_until(run: AgentRun, t_ns: int) -> bool:
-    """Sleep until wall-clock ``t_ns``; False when a stop came first."""
-    while True:
-        left = (t_ns - run.cfg.clocks.wall_ns()) / 1e9
-        if left <= 0:
-            return not run.stop.is_set()
-        if run.stop.wait(min(left, 0.1)):
-            return False
-
 
 def _await_realtime(run: AgentRun, tick: int, deadline_ns: int) -> Inputs:
     """Wait for this tick's inputs until ``deadline_ns``; then take the newest (maybe HOLD)."""
@@ -137,7 +129,7 @@ def run_realtime(run: AgentRun) -> int | None:
     while tick < ticks:
         run.tick = tick
         t_k = epoch_ns + tick * dt_ns
-        if not _sleep_until(run, t_k):
+        if not sleep_until(run.cfg.clocks, run.stop, t_k):
             return None
         behind = (run.cfg.clocks.wall_ns() - epoch_ns) // dt_ns - tick
         if behind > 0:  # overran (late, or stopped): the vehicle kept its last velocity only

@@ -9,12 +9,12 @@ from typing import TYPE_CHECKING
 import numpy as np
 import zenoh
 
-from agent.lifecycle import ExpressPublisher, Presence
+from agent.lifecycle import Presence
 from coordinator.core import CoordinatorCore
 from coordinator.snapshot import SnapshotStore
 from coordinator.ticks import run_lockstep, run_realtime
 from formation import FormationLaw
-from protocols.bus import Received, Receiver, declare_liveliness, subscribe
+from protocols.bus import Publisher, Received, Receiver, declare_liveliness, subscribe
 from protocols.codec import Inbox, Stamper, encode
 from protocols.keys import agent_sender, all_agents_wildcard, coordinator_status_key, gains_key
 from protocols.messages import Gains, State, Status
@@ -49,7 +49,7 @@ class CoordinatorRun:
         self.hold_reason: str | None = None
         self.last_gains: Gains | None = None
         self._last_status = -1e9
-        self._pub = ExpressPublisher(session)
+        self._pub = Publisher(session, express=True)
         self.snapshot = SnapshotStore(config.fleet, self._status_entry)
         self._queryable = self.snapshot.declare(session)
         receiver = Receiver(self.inbox, self._on_state)

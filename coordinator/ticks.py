@@ -8,6 +8,8 @@ from __future__ import annotations
 import logging
 from typing import TYPE_CHECKING
 
+from agent.lifecycle import sleep_until
+
 if TYPE_CHECKING:
     from coordinator.loops import CoordinatorRun
 
@@ -93,14 +95,6 @@ def _realtime_start(run: CoordinatorRun) -> tuple[int, int] | None:
     return None
 
 
-def _sleep_until(run: CoordinatorRun, t_ns: int) -> bool:
-    while True:
-        left = (t_ns - run.cfg.clocks.wall_ns()) / 1e9
-        if left <= 0:
-            return not run.stop.is_set()
-        if run.stop.wait(min(left, 0.1)):
-            return False
-
 
 def _realtime_tick(run: CoordinatorRun, tick: int, deadline_ns: int) -> None:
     """Wait for the States of ``tick`` until the deadline, then publish Gains(tick) from the newest."""
@@ -132,7 +126,7 @@ def run_realtime(run: CoordinatorRun) -> int | None:
     while tick < ticks:
         run.tick = tick
         t_k = epoch + tick * dt_ns
-        if not _sleep_until(run, t_k):
+        if not sleep_until(run.cfg.clocks, run.stop, t_k):
             return None
         behind = (run.cfg.clocks.wall_ns() - epoch) // dt_ns - tick
         if behind > 0:

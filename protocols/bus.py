@@ -100,12 +100,16 @@ class Publisher:
     """Publishes messages: one declared zenoh publisher per key, JSON with schema name.
 
     ``block=True`` (default) uses congestion control BLOCK so lockstep never loses a
-    message to a full queue. Use as a ``with`` block, or call :meth:`close`.
+    message to a full queue. ``express=True`` sends each message at once instead of
+    batching: on one machine a State -> Gains -> Command round trip through a router took
+    ~75 us per hop pair instead of ~250 us (300-byte payloads). Use as a ``with`` block, or
+    call :meth:`close`.
     """
 
-    def __init__(self, session: zenoh.Session, *, block: bool = True) -> None:
+    def __init__(self, session: zenoh.Session, *, block: bool = True, express: bool = False) -> None:
         self._session = session
         self._congestion = zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP
+        self._express = express
         self._publishers: dict[str, zenoh.Publisher] = {}
 
     def put(self, key: str, msg: Message) -> None:
@@ -115,7 +119,7 @@ class Publisher:
         if publisher is None:
             encoding = zenoh.Encoding.APPLICATION_JSON.with_schema(schema_name(type(msg)))
             publisher = self._session.declare_publisher(
-                key, encoding=encoding, congestion_control=self._congestion
+                key, encoding=encoding, congestion_control=self._congestion, express=self._express
             )
             self._publishers[key] = publisher
         publisher.put(payload)
