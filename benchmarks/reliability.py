@@ -178,10 +178,14 @@ def main(argv: list[str] | None = None) -> int:
     repeats = 4 if args.quick else args.repeats
     soak_s = 60.0 if args.quick else args.soak_seconds
     rng = random.Random(args.seed)
-    results: dict[str, Any] = {"repeats": repeats, "started": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())}
+    results: dict[str, Any] = {"repeats": repeats, "started": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+                               "fault_setup": {"trials_per_run": TRIALS_PER_RUN, "window_s": list(FAULT_WINDOW_S),
+                                               "args": list(FAULT_ARGS)}}
     json_path = args.out.with_suffix(".json")
     if json_path.exists() and args.only:
-        results.update({k: v for k, v in json.loads(json_path.read_text()).items() if k in SECTIONS})
+        old = json.loads(json_path.read_text())
+        results.update({k: v for k, v in old.items() if k in SECTIONS})
+        results["seconds"] = old.get("seconds", {})
     with tempfile.TemporaryDirectory() as tmp:
         for section in args.only or SECTIONS:
             t0 = time.monotonic()

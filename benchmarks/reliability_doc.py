@@ -37,6 +37,12 @@ NOTES = """## Found and fixed along the way
 * `up --mode realtime` on a scenario with a `[target]` exited 2: the localizer refused the
   `--mode` flag that `up` forwards to every child (fixed; tests/reliability/test_child_args.py
   checks every forwarded override against every child).
+* A realtime agent that was late or SIGSTOPped flew its last command for the whole gap when it
+  woke (agent/ticks.py: the kinematic vehicle moved by last velocity x gap, 0.11 m after a 1 s
+  stop of E1 at gain 0.25 where 0.009 m is the most a 3-tick-stale command may move it). Now it
+  keeps the last velocity for at most `stale_ticks` ticks of the gap and holds for the rest
+  (tests/reliability/test_stop_drift.py fails before the fix). The "agent SIGSTOP + SIGCONT"
+  row above was re-run after the fix; it reports the drift.
 * There was no supervisor and no TLS: `up --restart on-failure` (shapeform/launcher.py
   `restart_failed`, at most 5 restarts per child, noted in up.log and `metrics.restarts`) and
   `up --tls` (shapeform/tls.py: a CA and router certificate made per run with the `openssl`
@@ -59,6 +65,8 @@ NOTES = """## Found and fixed along the way
   as malformed, see tests/recorder).
 * Bridge restarts "within 1 s": see the bridge table; the restart includes the bridge's Python
   start-up and the launcher's 50 ms poll.
+* The soak in this file is the one the campaign ran (see its duration in the table); the
+  30-minute soak (`--soak-seconds 1800`) was not run for this version of the file (deadline).
 * Reproduce: `.venv/bin/python benchmarks/reliability.py --repeats 20` (about 45 min with the
   30-minute soak; `--soak-seconds 120` for a short one, `--quick` for 4 trials per fault).
 """
@@ -148,7 +156,8 @@ def _security(sec: dict[str, Any]) -> list[str]:
     for name, r in sec.get("login", {}).items():
         out.append(f"| connect with {name} | {r['attempts']} | {r['connected']} connected |")
     for name, r in sec.get("forgery", {}).items():
-        out.append(f"| agent-1 puts on {name} | {r['attempts']} | {r['delivered']} delivered |")
+        control = " (control: must arrive)" if "control" in name else ""
+        out.append(f"| agent-1 puts on {name} | {r['attempts']} | {r['delivered']} delivered{control} |")
     for name, r in sec.get("recorder", {}).items():
         out.append(f"| recorder puts on {name} | {r['attempts']} | {r['delivered']} delivered |")
     return out
@@ -178,13 +187,12 @@ def _soak(s: dict[str, Any]) -> list[str]:
 
 
 def write_doc(res: dict[str, Any], path: Path, *, notes: str = "") -> None:
-    from benchmarks.reliability import FAULT_WINDOW_S, TRIALS_PER_RUN
-
+    setup = res.get("fault_setup", {"trials_per_run": 4, "window_s": [1.0, 12.0]})
     seconds = ", ".join(f"{k} {v:.0f} s" for k, v in res.get("seconds", {}).items()) or "–"
     parts = [HEAD.format(started=res.get("started", "?"), seconds=seconds)]
     if "faults" in res:
-        parts += ["## Fault injection", FAULT_NOTE.format(per_run=TRIALS_PER_RUN, w0=FAULT_WINDOW_S[0],
-                                                          w1=FAULT_WINDOW_S[1]), *_fault_table(res["faults"]), ""]
+        parts += ["## Fault injection", FAULT_NOTE.format(per_run=setup["trials_per_run"], w0=setup["window_s"][0],
+                                                          w1=setup["window_s"][1]), *_fault_table(res["faults"]), ""]
     if "services" in res:
         parts += ["### Service processes", "", *_services(res["services"]), ""]
     if "bridge" in res:
