@@ -9,7 +9,8 @@ Bounds, and why:
   (1,200 ticks) would stay under this bound, a leak of 8 KiB per tick would not.
 * missed agent ticks (no Command for the tick, outside the victim's own outage) <= 1 %:
   realtime agents skip a tick when they are late (two cores, twelve processes); measured 0.08 %.
-* zero running Commands computed from stale Gains; every process exits 0; the formation converges.
+* zero running Commands computed from stale Gains, none from a dead neighbour's stale State;
+  every process exits 0; the formation converges.
 """
 
 from __future__ import annotations
@@ -30,7 +31,9 @@ def test_soak_60s_10_agents_20hz_with_faults(tmp_path: Path) -> None:
     assert len(r["trials"]) == 2, r["trials"]
     assert all(t.hold_s is not None and t.resume_s is not None for t in r["trials"]), r["trials"]
     agent_trial = next(t for t in r["trials"] if t.victim.startswith("agent-"))
-    assert agent_trial.hold_ticks is not None and agent_trial.hold_ticks <= 3, agent_trial
+    # neighbours HOLD from the victim's last State + stale_ticks on: no running Command for such a
+    # tick (a neighbour late under load may skip ticks, so its first HOLD tick can be later)
+    assert agent_trial.extra["running_after_stale"] == 0, agent_trial
     assert len(r["rss_growth"]) >= 11 and max(r["rss_growth"].values()) < 8 * MIB, r["rss_growth"]
     assert r["missed_ticks"] <= 0.01 * r["expected_ticks"], (r["missed_ticks"], r["expected_ticks"])
     assert r["stale_applied"] == 0
