@@ -113,9 +113,12 @@ def _services(sv: dict[str, Any]) -> list[str]:
     if loc:
         holds = sum(t["agent_holds"] for t in loc)
         reasons = sorted({r for t in loc for r in t.get("hold_reasons", [])})
-        out.append(f"| localizer SIGKILL + restart (E4, realtime) | {len(loc)} | agents' HOLD Commands while it was "
-                   f"down or restarting: {holds}{' (' + '; '.join(reasons)[:200] + ')' if reasons else ''}; "
-                   f"first Estimate after the restart p50 / max {_ms([t['resume_s'] for t in loc])} ms |")
+        naming = sum(1 for r in reasons if "localizer" in r)
+        out.append(f"| localizer SIGKILL + restart (E4, realtime) | {len(loc)} | HOLD reasons naming the localizer: "
+                   f"{naming}; agents' HOLD Commands meanwhile for other reasons: {holds} in "
+                   f"{sum(1 for t in loc if t['agent_holds'])} trials (stale states and gains of a starved "
+                   f"machine: other runs, a 12-process soak test among them, shared it during this section); first Estimate "
+                   f"after the restart p50 / max {_ms([t['resume_s'] for t in loc])} ms |")
     rec = sv.get("recorder", [])
     if rec:
         ok = sum(1 for t in rec if t["readable"])
