@@ -63,7 +63,7 @@ def profile(n: int, *, mode: str, seconds: float) -> dict[str, list[str]]:
             _start(procs, scenario, endpoint, n)
             time.sleep(3.0 + 0.3 * n)  # past start-up (imports, liveliness)
             targets = {"coordinator": procs[1].pid, "agent-1": procs[2].pid}
-            spies = {name: subprocess.Popen([spy, "record", "-p", str(pid), "-d", str(seconds), "-r", str(RATE),
+            spies = {name: subprocess.Popen([spy, "record", "-p", str(pid), "-d", str(max(1, round(seconds))), "-r", str(RATE),
                                              "--gil", "--nonblocking", "-f", "raw", "-o", f"{tmp}/{name}.raw"],
                                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
                      for name, pid in targets.items()}

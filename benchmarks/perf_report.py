@@ -78,7 +78,26 @@ def verdicts(r: dict[str, Any]) -> dict[str, dict[str, Any]]:
                           "ratio_name": "-"}
     for key, row in out.items():
         row["goal"] = GOALS[key]
+        row["load1"] = _load(d, key)
     return out
+
+
+def _load(d: dict[str, Any], key: str) -> str:
+    """The load average(s) seen while the figure ``key`` was measured."""
+    rt = (d.get("realtime20") or {}).get("runs", [])
+    section, pick = {
+        "w_eval": ("w_eval", lambda x: x["load1"]), "lockstep_4": ("lockstep", lambda x: x["4"]["load1"]),
+        "lockstep_20": ("lockstep", lambda x: x["20"]["load1"]), "latency": ("latency", lambda x: x["load1"]),
+        "realtime20": ("realtime20", lambda _x: [r["load1"] for r in rt]),
+        "recorder": ("recorder", lambda x: [r["load1"] for r in x["runs"]]),
+        "localizer": ("localizer", lambda x: x["load1"]), "rss": ("realtime20", lambda _x: rt[0]["load1"]),
+        "startup": ("startup", lambda x: x["load1"]),
+    }[key]
+    try:
+        value = pick(d[section])
+    except (KeyError, IndexError, TypeError):
+        return "-"
+    return ", ".join(map(str, value)) if isinstance(value, list) else str(value)
 
 
 def _f(x: Any, digits: int = 3) -> str:
@@ -105,11 +124,12 @@ def table(r: dict[str, Any]) -> str:
 
 
 def _md_figures(r: dict[str, Any]) -> list[str]:
-    out = ["| figure | measured | goal | met? | baseline (same run) | ratio |", "|---|---|---|---|---|---|"]
+    out = ["| figure | measured | goal | met? | baseline (same run) | ratio | load |", "|---|---|---|---|---|---|---|"]
     for row in r["goals"].values():
         base = "-" if row["baseline"] is None else f"{row['baseline_name']}: {_f(row['baseline'])}"
         ratio = "-" if row["ratio"] is None else f"{row['ratio_name']} = {_f(row['ratio'])}"
-        out.append(f"| {row['figure']} | {_f(row['measured'])} | {row['goal']} | {_f(row['met'])} | {base} | {ratio} |")
+        out.append(f"| {row['figure']} | {_f(row['measured'])} | {row['goal']} | {_f(row['met'])} | {base} | {ratio} "
+                   f"| {row.get('load1', '-')} |")
     return out
 
 
