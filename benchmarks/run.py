@@ -1,8 +1,8 @@
 """The performance suite: every figure of docs/PERFORMANCE.md in one command.
 
-Usage: ``.venv/bin/python benchmarks/run.py [--quick] [--json] [--no-write]``
+Usage: ``.venv/bin/python benchmarks/run.py [--quick] [--json] [--write | --no-write]``
 (``make bench``). Prints one JSON object with ``--json`` (else a table) and rewrites
-``docs/PERFORMANCE.md`` (each figure beside its goal and its ratio to a baseline measured
+``docs/PERFORMANCE.md`` (not after ``--quick`` unless ``--write``) (each figure beside its goal and its ratio to a baseline measured
 in the same run), keeping the hand-written analysis between the markers of
 ``perf_report``. The machine is shared and noisy: figures are medians over repeated
 runs, each with the 1-minute load average seen while it was measured.
@@ -179,6 +179,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="a short run (about 2 minutes)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--write", dest="write", action="store_true", default=None,
+                        help="rewrite docs/PERFORMANCE.md (the default, except with --quick)")
     parser.add_argument("--no-write", dest="write", action="store_false", help="do not rewrite docs/PERFORMANCE.md")
     parser.add_argument("--out", type=Path, default=perf_common.HERE.parent / "docs" / "PERFORMANCE.md")
     args = parser.parse_args(argv)
@@ -191,7 +193,7 @@ def main(argv: list[str] | None = None) -> int:
                        "python": platform.python_version(), "load1_end": perf_common.load1()},
               "details": suite["details"]}
     result["goals"] = perf_report.verdicts(result)
-    if args.write:
+    if args.write if args.write is not None else not args.quick:  # a quick run keeps the full run's page
         perf_report.write(args.out, result)
     if args.json:
         print(json.dumps(result, default=str))
