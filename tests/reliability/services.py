@@ -105,6 +105,20 @@ def up_sigterm_trial(scenario: Path, run_dir: Path, rng: random.Random, *, after
 
 
 def bridge_trials(scenario: Path, run_dir: Path, rng: random.Random, *, trials: int) -> list[dict[str, Any]]:
+    """``trials`` bridge kills over as many ``up`` runs as the launcher's restart limit (5 per
+    child) needs; see :func:`bridge_run`."""
+    out: list[dict[str, Any]] = []
+    k = 0
+    while len(out) < trials:
+        out += bridge_run(scenario, run_dir / f"up-{k}", rng, trials=min(RESTART_LIMIT, trials - len(out)))
+        k += 1
+    return out
+
+
+RESTART_LIMIT = 5  # shapeform.launcher.Launcher.restart_failed's default
+
+
+def bridge_run(scenario: Path, run_dir: Path, rng: random.Random, *, trials: int) -> list[dict[str, Any]]:
     """``up --mavlink URL --restart on-failure`` (realtime, kinematic agents) streaming to a
     pymavlink endpoint; the bridge is SIGKILLed ``trials`` times at random moments. Per trial:
     the gap in SET_POSITION_TARGET_LOCAL_NED at the endpoint (kill to the restarted bridge's
