@@ -63,6 +63,13 @@ NOTES = """## Found and fixed along the way
 * Not fuzzed: the agent's `agent/<i>/vehicle` feedback key (MAVLink vehicle model only; it goes
   through the same `Inbox`) and the recorder, which stores every sample, valid or not (counted
   as malformed, see tests/recorder).
+* Open (not fixed by this campaign): on this 2-core machine, starting a Python process (a
+  restarted localizer, bridge or agent: about a core-second of imports) starves the 50 Hz
+  realtime loops of the others, which then HOLD on stale states or gains for a moment (the
+  localizer row). No HOLD ever names the localizer, so the dependency is CPU, not the bus;
+  candidates are a lower priority for restarted children, or lazier imports.
+* `up --restart on-failure` restarts a child at most 5 times; the 6th crash ends the run (the
+  bridge trials are spread over `up` runs of 5 kills for that reason).
 * Bridge restarts "within 1 s": see the bridge table; the restart includes the bridge's Python
   start-up and the launcher's 50 ms poll.
 * The soak in this file is the one the campaign ran (see its duration in the table); the
