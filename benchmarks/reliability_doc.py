@@ -104,7 +104,7 @@ def _fault_table(faults: dict[str, Any]) -> list[str]:
         failed = sum(1 for t in trials if t.get("extra", {}).get("error"))
         out.append(f"| {fault} | {len(trials)} ({failed}) | {_ms([t['hold_s'] for t in trials])} | "
                    f"{max(ticks) if ticks else '–'} | {_ms([t['resume_s'] for t in trials])} | "
-                   f"{conv}/{len(runs)} | {sum(r['stale_applied'] for r in runs)} | {sum(late) if late else 'not measured'} | "
+                   f"{conv}/{len(runs)} | {sum(r['stale_applied'] for r in runs)} | {sum(late) if late else ('not measured' if fault.startswith('agent') else 'n/a')} | "
                    f"{sorted(codes)} |")
         if drift:
             over = sum(1 for d in drift if d["drift_m"] > d["drift_bound_m"])
