@@ -187,8 +187,8 @@ def _soak(s: dict[str, Any]) -> list[str]:
         f"{statistics.median(growth.values()) / MIB:.2f} MiB |" if worst else "| RSS growth | – |",
         f"| missed agent ticks (no Command, outside the victim's outage) | {s['missed_ticks']} of "
         f"{s['expected_ticks']} ({100 * s['missed_ticks'] / max(1, s['expected_ticks']):.2f} %) |",
-        f"| time to HOLD / resume per fault p50 (ms) | {_ms([t['hold_s'] for t in trials])} / "
-        f"{_ms([t['resume_s'] for t in trials])} |",
+        f"| time to HOLD p50 / max, then time to resume p50 / max (ms) | {_ms([t['hold_s'] for t in trials])} "
+        f"then {_ms([t['resume_s'] for t in trials])} |",
         f"| reject counters at the end | {sum(sum(r.values()) for r in s['rejects'].values())} in all |",
         f"| stale commands applied | {s['stale_applied']} |",
         f"| exit codes | {sorted(set(s['codes'].values()))} |",
