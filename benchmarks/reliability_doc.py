@@ -56,6 +56,10 @@ NOTES = """## Found and fixed along the way
   ticks: the column "running at ≥ last+3" counts what matters, a running Command for a tick at
   or after the victim's last State + `stale_ticks` (measured from the campaign runs on; "not
   measured" where a section ran before that counter existed).
+* The "agent SIGKILL + restart" and "agent SIGSTOP + SIGCONT" rows are re-runs (after the fix
+  above, with the running-at-stale counter). Their first runs, on a machine loaded by other
+  benchmarks: SIGKILL time to HOLD p50 / max 63 / 532 ms, HOLD ticks max 13, resume
+  1228 / 4614 ms; SIGSTOP 65 / 129 ms, HOLD ticks max 6; 0 stale applied, 5/5 converged in both.
 * Time to resume after a restart includes the new process's Python start-up (imports, session,
   snapshot query): about 0.7-1 s idle, several seconds when the machine is busy.
 * The machine was shared with other benchmarks during the campaign (2 cores); the realtime
