@@ -44,7 +44,7 @@ NOTES = """## Found and fixed along the way
   (tests/reliability/test_stop_drift.py fails before the fix). The "agent SIGSTOP + SIGCONT"
   row above was re-run after the fix; it reports the drift.
 * There was no supervisor and no TLS: `up --restart on-failure` (shapeform/launcher.py
-  `restart_failed`, at most 5 restarts per child, noted in up.log and `metrics.restarts`) and
+  `restart_failed`, at most 5 restarts per child, noted in up.log and `metrics.child_restarts`) and
   `up --tls` (shapeform/tls.py: a CA and router certificate made per run with the `openssl`
   tool, no Python crypto package; the `cryptography` package was not needed) were added.
 

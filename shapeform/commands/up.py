@@ -149,7 +149,7 @@ def _results(args: argparse.Namespace, scenario: Scenario, observer: Observer, r
              launcher: Launcher) -> dict[str, Any]:
     metrics = observer.metrics(law_for(scenario), integrator=f"distributed-{args.mode or scenario.bus.mode}")
     metrics.update(scenario=scenario.name, scenario_hash=scenario.hash, mode=args.mode or scenario.bus.mode,
-                   run_dir=str(run_dir), children=launcher.exit_codes(), restarts=dict(launcher.restarts),
+                   run_dir=str(run_dir), children=launcher.exit_codes(), child_restarts=dict(launcher.restarts),
                    recording=None if args.record is None else str(args.record))
     (run_dir / "metrics.json").write_text(json.dumps(metrics, indent=1) + "\n", encoding="utf-8")
     (run_dir / "trajectory.json").write_text(json.dumps(observer.trajectory()) + "\n", encoding="utf-8")

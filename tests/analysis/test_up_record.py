@@ -11,7 +11,7 @@ from tests.helpers import REPO, shapeform_cmd
 
 SCENARIO = REPO / "scenarios" / "paper-e1.toml"
 #: Keys of `up --json` that describe the launcher's run, not the formation.
-LAUNCHER_KEYS = {"integrator", "observed", "mode", "run_dir", "children", "recording"}
+LAUNCHER_KEYS = {"integrator", "observed", "mode", "run_dir", "children", "child_restarts", "recording"}
 
 
 def test_analyze_of_up_record_agrees_with_up(spawn, tmp_path, capsys):

@@ -41,6 +41,6 @@ def test_up_restarts_killed_children(spawn: Callable[..., Child], tmp_path: Path
     child.close()
     assert code == 0, "\n".join(child.stderr_lines[-40:])
     metrics = json.loads(child.stdout_lines[-1])
-    assert metrics["restarts"] == {"agent-2": 1, "localizer": 1}
+    assert metrics["child_restarts"] == {"agent-2": 1, "localizer": 1}
     assert all(c == 0 for c in metrics["children"].values()), metrics["children"]
     assert metrics["ticks"] == 500 and metrics["target_estimate"] is not None
