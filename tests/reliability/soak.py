@@ -30,7 +30,7 @@ def write_soak_scenario(directory: Path, n: int, *, rate_hz: int, seconds: float
     rng = np.random.default_rng(seed + n)
     edges = henneberg_graph(n, rng)
     shape = rng.uniform(-2.0, 2.0, (n, 2))
-    initial = shape * 1.3 + rng.normal(0.0, 0.4, (n, 2))
+    initial = shape * 1.1 + rng.normal(0.0, 0.2, (n, 2))  # the fault-free run converges in ~10 s (1.3 and 0.4 took ~90 s)
     path = directory / f"soak-{n}.toml"
     path.write_text(
         f'name = "soak-{n}"\n[formation]\nagents = {n}\n'
