@@ -36,6 +36,11 @@ def secured(spawn: Callable[..., Child], tmp_path: Path) -> tuple[str, Path]:
     return endpoint, sec.secrets_dir
 
 
+#: Plain puts default to congestion control DROP: under load a control put could be dropped
+#: and the wait for all of them time out. BLOCK gives every put, forged or not, its chance.
+BLOCK = zenoh.CongestionControl.BLOCK
+
+
 def _forge(endpoint: str, secrets: Path, user: str, targets: dict[str, str], control: str) -> dict[str, int]:
     """``user`` puts FORGERIES times on every target key; returns deliveries per target.
 
@@ -61,8 +66,8 @@ def _forge(endpoint: str, secrets: Path, user: str, targets: dict[str, str], con
             received["control"] = 0
         for k in range(FORGERIES):
             for key in targets.values():
-                attacker.put(key, b'{"forged": %d}' % k)
-            attacker.put(control, b"{}")
+                attacker.put(key, b'{"forged": %d}' % k, congestion_control=BLOCK)
+            attacker.put(control, b"{}", congestion_control=BLOCK)
         wait_until(lambda: received["control"] >= FORGERIES, timeout=30, interval=0.05,
                    what="every control put")
         for sub in subs:
@@ -102,8 +107,8 @@ def _recorder_puts(endpoint: str, secrets: Path, targets: dict[str, str]) -> dic
             received["control"] = 0
         for k in range(FORGERIES):
             for key in targets.values():
-                recorder.put(key, b'{"forged": %d}' % k)
-            agent2.put(control, b"{}")
+                recorder.put(key, b'{"forged": %d}' % k, congestion_control=BLOCK)
+            agent2.put(control, b"{}", congestion_control=BLOCK)
         wait_until(lambda: received["control"] >= FORGERIES, timeout=30, interval=0.05, what="every control put")
         for sub in subs:
             sub.undeclare()
