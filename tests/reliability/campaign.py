@@ -83,8 +83,10 @@ class CommandTap:
 class Run:
     """One realtime run on a fresh router; ``close()`` kills every child by PID."""
 
-    def __init__(self, scenario_path: Path, args: tuple[str, ...], *, fleet: str) -> None:
+    def __init__(self, scenario_path: Path, args: tuple[str, ...], *, fleet: str,
+                 lifetime: float = CHILD_TIMEOUT) -> None:
         self.path = scenario_path
+        self.lifetime = lifetime  # each child's bounded lifetime (its watchdog kills it after)
         self.args = args
         self.sc = load_scenario(scenario_path, overrides=overrides_of(args))
         self.fleet = fleet
@@ -97,7 +99,7 @@ class Run:
         old = self.children.get(name)
         if old is not None:
             self.retired.append(old)
-        child = spawn(argv, timeout=CHILD_TIMEOUT)
+        child = spawn(argv, timeout=self.lifetime)
         self.children[name] = child
         return child
 

@@ -76,7 +76,9 @@ def soak(directory: Path, *, n: int = 10, rate_hz: int = 20, seconds: float = 60
     rng = random.Random(seed)
     path = write_soak_scenario(directory, n, rate_hz=rate_hz, seconds=seconds)
     faults = ["agent SIGKILL + restart", "coordinator SIGSTOP + SIGCONT"]
-    with Run(path, ("--mode", "realtime"), fleet=f"soak-{rng.randrange(10**6)}") as run:
+    # Children live as long as the soak (plus start-up): the campaign's default lifetime of
+    # CHILD_TIMEOUT (300 s) let the watchdog kill every child 5 minutes into a 30-minute soak.
+    with Run(path, ("--mode", "realtime"), fleet=f"soak-{rng.randrange(10**6)}", lifetime=seconds + 180.0) as run:
         run.wait_tick(2, timeout=120)
         t0 = time.monotonic()
         first: dict[str, tuple[int, int]] = {}
