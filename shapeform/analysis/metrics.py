@@ -22,12 +22,11 @@ from formation import FormationLaw
 from formation.metrics import run_metrics
 from formation.simulate import Trajectory, trajectory_from_samples
 from localizer.metrics import target_metrics
-from protocols.messages import Estimate
 from scenario.law import law_for
 from shapeform.analysis.errors import AnalysisError
 from shapeform.analysis.recording import Recording
 
-__all__ = ["Analysis", "analyze_run", "last_complete_tick", "samples", "estimate_point", "INTEGRATOR"]
+__all__ = ["Analysis", "analyze_run", "last_complete_tick", "samples", "INTEGRATOR"]
 
 INTEGRATOR = "recorded"
 
@@ -63,28 +62,13 @@ class Analysis:
         target = rec.scenario.target
         ticks = sorted(k for k in rec.estimates if k < len(self.t))
         det = np.array([_finite(rec.estimates[k].det_fim) for k in ticks])
-        err = np.array([_error(estimate_point(rec.estimates[k]), target) for k in ticks])
+        pos = None if target is None else (target.position[0], target.position[1])
+        err = np.array([_finite(target_metrics(rec.estimates[k], pos)["target_error"]) for k in ticks])
         return np.array(ticks, dtype=float) * rec.scenario.control.dt, det, err
 
 
 def _finite(value: float | None) -> float:
     return float(value) if value is not None and math.isfinite(value) else math.nan
-
-
-def _error(point: tuple[float, float] | None, target: Any) -> float:
-    if point is None or target is None:
-        return math.nan
-    return math.hypot(point[0] - target.position[0], point[1] - target.position[1])
-
-
-def estimate_point(est: Estimate) -> tuple[float, float] | None:
-    """The estimate of one Estimate message: fused when fused, else the tick's own; None
-    when unobservable."""
-    if est.fused_x is not None and est.fused_y is not None:
-        return est.fused_x, est.fused_y
-    if est.observable and est.x is not None and est.y is not None:
-        return est.x, est.y
-    return None
 
 
 def last_complete_tick(rec: Recording) -> int:
