@@ -8,8 +8,10 @@ contract; this module is where the two meet:
   None for any other key (recorded raw, without a schema);
 * `header(payload)` -> ``(t_ns, seq, sender, boot)`` of the common header, or None when
   the payload has no readable header (recorded raw and counted malformed);
-* `state_position(key, decoded)` and `position_feed(edges)`: the Foxglove view of the
-  agents' State messages.
+* `StatePositions` and `position_feed(edges, ...)`: the Foxglove view of the agents'
+  State messages. Everything is recorded, but only authentic States are drawn: they
+  pass `protocols.codec.Inbox`, the agents' own rule (fleet, scenario hash, sender,
+  agent id in range, no replay), so a forged or replayed State never adds or moves a pose.
 """
 
 from __future__ import annotations
@@ -21,9 +23,10 @@ from typing import Any
 import msgspec
 
 from protocols import keys, messages
+from protocols.codec import Inbox
 from recorder.positions import PositionFeed
 
-__all__ = ["classify", "header", "state_position", "position_feed", "STATE_SCHEMA_NAME"]
+__all__ = ["classify", "header", "StatePositions", "position_feed", "STATE_SCHEMA_NAME"]
 
 #: Schema name of the messages that carry the agents' positions.
 STATE_SCHEMA_NAME = messages.schema_name(messages.State)
@@ -64,24 +67,31 @@ def header(payload: bytes) -> tuple[int, int, str, int] | None:
     return h.t_ns, h.seq, h.sender, h.boot
 
 
-def state_position(key: str, decoded: Any) -> tuple[int, float, float] | None:
-    """``(agent, x north m, y east m)`` of a decoded State, or None if it has none."""
-    if not isinstance(decoded, dict):
-        return None
-    agent, x, y = decoded.get("agent"), decoded.get("x"), decoded.get("y")
-    if type(agent) is not int or agent < 1:
-        return None
-    if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in (x, y)):
-        return None
-    return agent, float(x), float(y)  # type: ignore[arg-type]
+class StatePositions:
+    """``(key, payload) -> (agent, x north m, y east m)`` of an authentic State, else None.
+
+    Validated by an Inbox of the recorded fleet and scenario (its reject counters are in
+    ``inbox.counts()``); the recorder still writes every payload as received.
+    """
+
+    def __init__(self, fleet: str, scenario_hash: str, n_agents: int) -> None:
+        self.inbox = Inbox(fleet, scenario_hash, n_agents=n_agents)
+
+    def __call__(self, key: str, payload: bytes) -> tuple[int, float, float] | None:
+        msg = self.inbox.decode(key, payload)
+        if not isinstance(msg, messages.State):
+            return None
+        return msg.agent, msg.x, msg.y
 
 
-def position_feed(edges: Sequence[tuple[int, int]] = (), *, period_ns: int = 50_000_000) -> PositionFeed:
-    """The Foxglove view channels of a fleet: poses of every agent and, given the graph's
-    `edges` (1-based agent-id pairs), the edges drawn between them."""
+def position_feed(edges: Sequence[tuple[int, int]], *, fleet: str, scenario_hash: str, n_agents: int,
+                  period_ns: int = 50_000_000) -> PositionFeed:
+    """The Foxglove view channels of a fleet: poses of its agents 1..``n_agents`` (from
+    authentic States only, `StatePositions`) and the graph's `edges` (1-based agent-id
+    pairs) drawn between them."""
     return PositionFeed(
         STATE_SCHEMA_NAME,
-        state_position,
+        StatePositions(fleet, scenario_hash, n_agents),
         edges=tuple((int(a), int(b)) for a, b in edges),
         period_ns=period_ns,
     )

@@ -20,8 +20,9 @@ from recorder import foxglove
 
 __all__ = ["PositionFeed", "PoseTracker", "DerivedMessage", "PositionExtractor"]
 
-#: ``(key, decoded JSON) -> (agent id, x north m, y east m)``, or None for no position.
-PositionExtractor = Callable[[str, Any], tuple[int, float, float] | None]
+#: ``(key, payload bytes) -> (agent id, x north m, y east m)``, or None for no position
+#: (the extractor decodes, and decides which messages to believe).
+PositionExtractor = Callable[[str, bytes], tuple[int, float, float] | None]
 
 
 @dataclass(frozen=True)
@@ -77,7 +78,7 @@ class PoseTracker:
     def observe(self, key: str, payload: bytes, log_time_ns: int) -> list[DerivedMessage]:
         """Takes one message of type `feed.type_name`; returns the messages now due."""
         try:
-            found = self._feed.extract(key, msgspec.json.decode(payload))
+            found = self._feed.extract(key, payload)
         except Exception:  # a malformed State must not stop the recorder
             self.extract_errors += 1
             return []

@@ -78,7 +78,8 @@ def header(payload: bytes) -> tuple[int, int, str, str] | None:
         return None
 
 
-def position_of(key: str, decoded: Any) -> tuple[int, float, float] | None:
+def position_of(key: str, payload: bytes) -> tuple[int, float, float] | None:
+    decoded = json.loads(payload)
     if not isinstance(decoded, dict) or "agent" not in decoded:
         return None
     return int(decoded["agent"]), float(decoded["x"]), float(decoded["y"])

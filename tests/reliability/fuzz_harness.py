@@ -1,7 +1,7 @@
 """In-process harness of the fuzz campaign: the real decode path and the real bus handlers.
 
-Each :class:`Role` is one subscribing process (agent 1, the coordinator, the localizer, the
-bridge) built without a zenoh session: its real ``Inbox``, its real ``Receiver`` and its
+Each :class:`Role` is one subscribing process (agent 1, its MAVLink vehicle feedback, the
+coordinator, the localizer, the bridge) built without a zenoh session: its real ``Inbox``, its real ``Receiver`` and its
 real handler method (``AgentRun._on_state`` ...), bound to an instance that carries only
 the attributes that handler touches. A clean stream of ticks 0..TICKS-1 is fed first; what
 the role would command next (:meth:`Role.decision`) is the baseline that garbage must not
@@ -22,6 +22,7 @@ import zenoh
 
 from agent.core import AgentCore
 from agent.loops import AgentRun
+from agent.mavlink_vehicle import MavlinkVehicle
 from bridge.bus import BridgeBus
 from bridge.config import BridgeConfig
 from bridge.core import BridgeCore
@@ -33,8 +34,8 @@ from localizer.grouping import TickGrouper
 from localizer.process import Localizer
 from protocols.bus import Receiver
 from protocols.codec import Inbox, Stamper, encode
-from protocols.keys import bearing_key, cmd_key, gains_key, state_key
-from protocols.messages import Bearing, Command, Gains, Message, State
+from protocols.keys import bearing_key, cmd_key, gains_key, state_key, vehicle_key
+from protocols.messages import Bearing, Command, Gains, Message, State, Vehicle
 from scenario import Scenario, load_scenario
 from scenario.law import law_for
 from tests.helpers import REPO
@@ -73,6 +74,7 @@ class Stream:
         stampers = {f"agent-{i}": Stamper(f"agent-{i}", sc.hash, boot=100 + i, clock_ns=lambda: 10**18)
                     for i in range(1, sc.n + 1)}
         stampers["coordinator"] = Stamper("coordinator", sc.hash, boot=7, clock_ns=lambda: 10**18)
+        stampers["bridge"] = Stamper("bridge", sc.hash, boot=9, clock_ns=lambda: 10**18)
         law = law_for(sc)
         z = sc.initial.copy()
         out: list[tuple[str, Message]] = []
@@ -88,6 +90,10 @@ class Stream:
                 ckey = cmd_key(FLEET, i)
                 out.append((ckey, st.make(Command, key=ckey, tick=k, agent=i, vx=0.01 * i, vy=-0.01,
                                           saturated=False, hold=False, gains_tick=k)))
+                vkey = vehicle_key(FLEET, i)
+                out.append((vkey, stampers["bridge"].make(Vehicle, key=vkey, tick=k, agent=i, sysid=i,
+                                                          x=float(z[i - 1, 0]), y=float(z[i - 1, 1]),
+                                                          z=-10.0, vx=0.0, vy=0.0, vz=0.0)))
             fields = core.gains_fields(z)
             gkey = gains_key(FLEET)
             out.append((gkey, stampers["coordinator"].make(Gains, key=gkey, tick=k, hold=False, missing=[],
@@ -140,6 +146,17 @@ def _agent_role(sc: Scenario) -> Role:
     return Role("agent-1", keys, run.inbox, on_any, decision)
 
 
+def _vehicle_role(sc: Scenario) -> Role:
+    """Agent 1's ``[vehicle] model = "mavlink"`` feedback (agent/1/vehicle, from the bridge)."""
+    vehicle = MavlinkVehicle(1, stale_after=sc.mavlink.stale_after, placeholder=(0.0, 0.0), clock=lambda: 1.0)
+    inbox = Inbox(FLEET, sc.hash, n_agents=sc.n)
+
+    def decision() -> Any:  # the position the agent flies from, and whether it must hold
+        return vehicle.position(), vehicle.hold_reason(), vehicle.received
+
+    return Role("agent-1 vehicle", [vehicle_key(FLEET, 1)], inbox, vehicle.on_message, decision)
+
+
 def _coordinator_role(sc: Scenario) -> Role:
     run: Any = object.__new__(CoordinatorRun)
     run.core = CoordinatorCore(law_for(sc))
@@ -185,7 +202,7 @@ def _bridge_role(sc: Scenario) -> Role:
 
 def roles(stream: Stream) -> list[Role]:
     """Every subscribing role, fed the clean stream on its keys."""
-    out = [_agent_role(stream.sc), _coordinator_role(stream.sc), _localizer_role(stream.sc),
+    out = [_agent_role(stream.sc), _vehicle_role(stream.sc), _coordinator_role(stream.sc), _localizer_role(stream.sc),
            _bridge_role(stream.sc)]
     for role in out:
         for key, msg in stream.messages:

@@ -1,6 +1,7 @@
 """Fuzz: malformed payloads on every key a process subscribes to, through the real decode
 path (``protocols.codec.Inbox`` inside ``protocols.bus.Receiver``) and the real handlers of
-agent, coordinator, localizer and bridge (tests/reliability/fuzz_harness.py).
+agent (its neighbours' States, the Gains, and its MAVLink vehicle feedback), coordinator,
+localizer and bridge (tests/reliability/fuzz_harness.py).
 
 Expected (issue "Fuzzing"): zero exceptions, zero decisions influenced (the command an agent
 would compute next, the coordinator's next Gains, the localizer's open ticks, the bridge's
@@ -20,7 +21,7 @@ from protocols.keys import SERVICE_SENDERS
 from tests.reliability.fuzz_harness import Role, Stream, roles, scenario
 from tests.reliability.garbage import garbage
 
-#: Hypothesis examples per role, each a batch of BATCH payloads: 4 x 260 x 10 = 10,400.
+#: Hypothesis examples per role, each a batch of BATCH payloads: 5 x 260 x 10 = 13,000.
 EXAMPLES = 260
 BATCH = 10
 MIN_TOTAL = 10_000
@@ -53,7 +54,7 @@ def _fuzz_role(role: Role) -> None:
     _TOTAL[role.name] = role.fed
 
 
-@pytest.mark.parametrize("name", ["agent-1", "coordinator", "localizer", "bridge"])
+@pytest.mark.parametrize("name", ["agent-1", "agent-1 vehicle", "coordinator", "localizer", "bridge"])
 def test_garbage_on_every_subscribed_key_is_counted_and_changes_nothing(name: str) -> None:
     role = next(r for r in roles(_STREAM) if r.name == name)
     accepted = role.inbox.accepted
@@ -63,7 +64,7 @@ def test_garbage_on_every_subscribed_key_is_counted_and_changes_nothing(name: st
 
 
 def test_the_campaign_totals_at_least_10000_payloads() -> None:
-    """Runs the four roles again when this test runs alone (xdist may split them)."""
+    """Runs the roles again when this test runs alone (xdist may split them)."""
     for role in roles(_STREAM):
         if role.name not in _TOTAL:
             _fuzz_role(role)
