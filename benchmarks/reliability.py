@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import random
 import subprocess
 import sys
@@ -61,13 +62,16 @@ def faults(repeats: int, rng: random.Random, only: list[str] | None = None) -> d
 
 
 def services(repeats: int, rng: random.Random, tmp: Path) -> dict[str, Any]:
-    out: dict[str, Any] = {"localizer": [], "recorder": [], "up": []}
-    with Run(E4, ("--mode", "realtime", "--duration", str(8 * repeats + 20)), fleet="rel-loc") as run:
+    out: dict[str, Any] = {"localizer": [], "localizer_nice0": [], "recorder": [], "up": []}
+    # A/B in one run: the localizer restarted alternately at its default lower priority
+    # (shapeform.cli.yield_cpu) and at the launcher's (SHAPEFORM_SERVICE_NICE=0).
+    with Run(E4, ("--mode", "realtime", "--duration", str(16 * repeats + 20)), fleet="rel-loc") as run:
         start_localizer(run)
         run.wait_tick(5)
-        for _ in range(repeats):
-            out["localizer"].append(localizer_trial(run, rng))
-            _log(f"  localizer: {out['localizer'][-1]}")
+        for k in range(2 * repeats):
+            name, env = ("localizer", None) if k % 2 == 0 else ("localizer_nice0", {"SHAPEFORM_SERVICE_NICE": "0"})
+            out[name].append(localizer_trial(run, rng, env=env))
+            _log(f"  {name}: {out[name][-1]}")
     with Run(E1, ("--mode", "realtime", "--duration", str(7 * repeats + 20)), fleet="rel-rec") as run:
         run.wait_tick(5)
         for k in range(repeats):
@@ -81,6 +85,7 @@ def services(repeats: int, rng: random.Random, tmp: Path) -> dict[str, Any]:
 
 def fuzz() -> dict[str, Any]:
     from tests.reliability import test_fuzz as tf
+    from tests.reliability.test_recorder_fuzz import fuzz_recorder
 
     out = {}
     for role in tf.roles(tf._STREAM):
@@ -89,6 +94,9 @@ def fuzz() -> dict[str, Any]:
         tf._fuzz_role(role)  # raises on a crash, an uncounted payload or a changed decision
         out[role.name] = {"payloads": role.fed, "rejects": role.inbox.counts(), "crashes": 0,
                           "influenced": int(role.decision() != baseline), "seconds": time.monotonic() - t0}
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.monotonic()
+        out["recorder"] = {**fuzz_recorder(Path(tmp) / "fuzz.mcap"), "seconds": time.monotonic() - t0}
     return out
 
 
@@ -186,9 +194,11 @@ def main(argv: list[str] | None = None) -> int:
         old = json.loads(json_path.read_text())
         results.update({k: v for k, v in old.items() if k in SECTIONS})
         results["seconds"] = old.get("seconds", {})
+        results["load"] = old.get("load", {})
     with tempfile.TemporaryDirectory() as tmp:
         for section in args.only or SECTIONS:
             t0 = time.monotonic()
+            load0 = os.getloadavg()[0]
             _log(f"== {section}")
             if section == "faults":
                 results["faults"] = {**results.get("faults", {}), **faults(repeats, rng, args.fault)}
@@ -207,6 +217,7 @@ def main(argv: list[str] | None = None) -> int:
                          log=_log)
                 results["soak"] = {**r, "trials": [vars(t) for t in r["trials"]]}
             results.setdefault("seconds", {})[section] = round(time.monotonic() - t0, 1)
+            results.setdefault("load", {})[section] = [round(load0, 2), round(os.getloadavg()[0], 2)]
             json_path.write_text(json.dumps(results, indent=1, default=str) + "\n", encoding="utf-8")
             write_doc(results, args.out)
     if args.json:

@@ -9,9 +9,10 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
-__all__ = ["main", "build_parser", "COMMAND_MODULES"]
+__all__ = ["main", "build_parser", "COMMAND_MODULES", "OFF_CONTROL_PATH", "SERVICE_NICE_ENV"]
 
 #: Command modules under ``shapeform.commands``, in the order `--help` lists them.
 COMMAND_MODULES: tuple[str, ...] = (
@@ -31,6 +32,33 @@ COMMAND_MODULES: tuple[str, ...] = (
     "compose",
     "ping",
 )
+
+
+#: Processes off the control path: no agent waits for them (docs/RELIABILITY.md). They run
+#: at a lower CPU priority, so their start-up (about 1 s of imports) and their work never
+#: starve the 50 Hz agents and coordinator on a small companion computer.
+OFF_CONTROL_PATH = frozenset({"localizer", "record"})
+#: Their niceness increment (default 10; 0 keeps the launcher's priority).
+SERVICE_NICE_ENV = "SHAPEFORM_SERVICE_NICE"
+
+
+def yield_cpu(command: str | None) -> int:
+    """Lower this process's priority if ``command`` is off the control path, before its
+    imports; returns the increment applied. A bad value of ``SHAPEFORM_SERVICE_NICE``
+    exits 2 with the variable named."""
+    if command not in OFF_CONTROL_PATH:
+        return 0
+    text = os.environ.get(SERVICE_NICE_ENV, "10")
+    try:
+        increment = int(text)
+    except ValueError:
+        increment = -1
+    if not 0 <= increment <= 19:
+        print(f"shapeform: error: {SERVICE_NICE_ENV} must be an integer 0..19, found {text!r}", file=sys.stderr)
+        sys.exit(2)
+    if increment:
+        os.nice(increment)
+    return increment
 
 
 def build_parser(*, only: str | None = None) -> argparse.ArgumentParser:
@@ -55,6 +83,7 @@ def build_parser(*, only: str | None = None) -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     words = sys.argv[1:] if argv is None else argv
     first = words[0] if words else None
+    yield_cpu(first)
     parser = build_parser(only=first if first in COMMAND_MODULES else None)
     args = parser.parse_args(words)
     try:

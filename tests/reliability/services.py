@@ -26,8 +26,8 @@ def _bus(run: Run) -> tuple[str, ...]:
     return ("--connect", run.endpoint, "--fleet", run.fleet)
 
 
-def start_localizer(run: Run) -> None:
-    child = spawn(shapeform_cmd("localizer", str(run.path), *run.args, *_bus(run)), timeout=CHILD_TIMEOUT)
+def start_localizer(run: Run, env: dict[str, str] | None = None) -> None:
+    child = spawn(shapeform_cmd("localizer", str(run.path), *run.args, *_bus(run)), timeout=CHILD_TIMEOUT, env=env)
     old = run.children.get("localizer")
     if old is not None:
         run.retired.append(old)
@@ -35,22 +35,25 @@ def start_localizer(run: Run) -> None:
     child.wait_for_line(r"^localizer ready", timeout=30)
 
 
-def localizer_trial(run: Run, rng: random.Random, *, outage_s: tuple[float, float] = (0.5, 1.5)) -> dict[str, Any]:
-    """SIGKILL the localizer; count agents' HOLD Commands meanwhile (expected 0); restart it;
-    time until its next Estimate."""
+def localizer_trial(run: Run, rng: random.Random, *, outage_s: tuple[float, float] = (0.5, 1.5),
+                    env: dict[str, str] | None = None) -> dict[str, Any]:
+    """SIGKILL the localizer; count agents' HOLD Commands meanwhile (expected 0); restart it
+    (with ``env``, e.g. ``SHAPEFORM_SERVICE_NICE``); time until its next Estimate."""
     t_kill = time.monotonic()
     run.signal("localizer", signal.SIGKILL)
     run.children["localizer"].proc.wait(timeout=10)
     time.sleep(rng.uniform(*outage_s))  # the outage itself
     t_back = time.monotonic()
     before = run.obs.estimate_tick() or -1
-    start_localizer(run)
+    start_localizer(run, env)
+    nice = psutil.Process(run.children["localizer"].pid).nice()
     wait_until(lambda: (run.obs.estimate_tick() or -1) > before, timeout=30, interval=0.005,
                what="an Estimate from the restarted localizer")
     resume = time.monotonic() - t_back
     holds = [(c.agent, c.tick, c.reason) for a in range(1, run.sc.n + 1) for _, c in run.tap.after(t_kill, a)
              if c.hold]
-    return {"resume_s": resume, "agent_holds": len(holds), "hold_reasons": sorted({r or "" for _, _, r in holds})}
+    return {"resume_s": resume, "agent_holds": len(holds), "hold_reasons": sorted({r or "" for _, _, r in holds}),
+            "nice": nice}
 
 
 def recorder_trial(run: Run, out: Path, rng: random.Random, *, record_s: tuple[float, float] = (1.0, 4.0)

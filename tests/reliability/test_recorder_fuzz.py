@@ -13,6 +13,8 @@ agents only (a forged or garbled State must not add or move a pose).
 from __future__ import annotations
 
 import math
+from pathlib import Path
+from typing import Any
 
 import msgspec
 import zenoh
@@ -46,7 +48,11 @@ class _Delete(_Sample):
 
 
 def test_garbage_on_every_key_is_recorded_verbatim_and_never_moves_a_pose(tmp_path) -> None:
-    path = tmp_path / "fuzz.mcap"
+    fuzz_recorder(tmp_path / "fuzz.mcap")
+
+
+def fuzz_recorder(path: Path) -> dict[str, Any]:
+    """The campaign (asserts as it goes); returns its figures (benchmarks/reliability.py)."""
     fed: list[tuple[str, bytes]] = []
     clock = iter(range(T0, T0 + 10**15, 1_000_000))  # 1 ms apart: every State may emit a view
     history = {k: [m for key, m in _STREAM.messages if key == k] for k in _KEYS}
@@ -108,7 +114,8 @@ def test_garbage_on_every_key_is_recorded_verbatim_and_never_moves_a_pose(tmp_pa
     views = [m for m in run.iter_messages(decode=False) if m.topic == "foxglove/poses"]
     assert any(m.log_time_ns < clean_until for m in views), "the clean States must produce the Foxglove view"
     after = [m for m in views if m.log_time_ns >= clean_until]
-    assert [m.log_time_ns for m in after] == [control_at]  # no garbage made a view; the control did
+    by_garbage = sum(1 for m in after if m.log_time_ns != control_at)
+    assert by_garbage == 0 and [m.log_time_ns for m in after] == [control_at]  # the control made the only one
     view = msgspec.json.decode(after[0].data)
     assert len(view["poses"]) == _SC.n, view  # only the scenario's agents
     expected = {**clean, 1: (moved.x, moved.y)}
@@ -119,3 +126,6 @@ def test_garbage_on_every_key_is_recorded_verbatim_and_never_moves_a_pose(tmp_pa
 
     with open(path, "rb") as f:  # the plain mcap reader (indexed, CRCs checked) agrees
         assert sum(1 for _ in make_reader(f).iter_messages()) == len(fed) + stats.derived
+    return {"payloads": len(fed) - len(_STREAM.messages) - 1, "deletes": deletes, "callback_errors": sink.errors,
+            "malformed": stats.malformed, "unclassified": stats.unclassified, "recorded_verbatim": True,
+            "views_moved_by_garbage": by_garbage}
