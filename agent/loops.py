@@ -11,7 +11,6 @@ import zenoh
 
 from agent.bearing_sensor import BearingSensor, BearingSensorError
 from agent.core import AgentCore, Inputs, gains_problem
-from agent.lifecycle import Presence
 from agent.mavlink_vehicle import open_vehicle
 from agent.snapshot import Snapshot, query_snapshot
 from agent.ticks import run_lockstep, run_realtime
@@ -26,6 +25,7 @@ from protocols.keys import (
     gains_key,
     state_key,
 )
+from protocols.lifecycle import Presence
 from protocols.messages import Bearing, Command, Gains, State, Status
 
 if TYPE_CHECKING:

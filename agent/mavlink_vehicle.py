@@ -25,11 +25,11 @@ from typing import TYPE_CHECKING, Literal
 import zenoh
 
 from agent.errors import AgentConfigError, VehicleError
-from agent.lifecycle import StopFlag
 from agent.vehicle import Vehicle, make_vehicle
 from protocols.bus import Received, Receiver, subscribe
 from protocols.codec import Inbox
 from protocols.keys import vehicle_key
+from protocols.lifecycle import StopFlag
 from protocols.messages import Vehicle as VehicleMessage
 
 if TYPE_CHECKING:

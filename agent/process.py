@@ -15,10 +15,10 @@ from contextlib import ExitStack
 from dataclasses import dataclass, field
 
 from agent.errors import AgentConfigError
-from agent.lifecycle import Clocks, Presence, StopFlag, stop_on_signals
 from agent.loops import AgentRun
 from agent.mavlink_vehicle import check_tick_mode
 from protocols.bus import BusConfig, open_session
+from protocols.lifecycle import Clocks, Presence, StopFlag, stop_on_signals
 from scenario import Scenario
 
 __all__ = ["AgentConfig", "main"]

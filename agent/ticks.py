@@ -10,7 +10,7 @@ import logging
 from typing import TYPE_CHECKING
 
 from agent.core import Inputs
-from agent.lifecycle import sleep_until
+from protocols.lifecycle import sleep_until
 
 if TYPE_CHECKING:
     from agent.loops import AgentRun

@@ -43,6 +43,14 @@ NOTES = """## Found and fixed along the way
   keeps the last velocity for at most `stale_ticks` ticks of the gap and holds for the rest
   (tests/reliability/test_stop_drift.py fails before the fix). The "agent SIGSTOP + SIGCONT"
   row above was re-run after the fix; it reports the drift.
+* The recorder's Foxglove view drew every State whose header it could read: a forged,
+  replayed or foreign State moved an agent's pose (the recording itself was right). Found by
+  the recorder fuzz (tests/reliability/test_recorder_fuzz.py, which fails before the fix); the
+  view now draws only States that pass the agents' own `Inbox` (`recorder/glue.py`
+  `StatePositions`), and still records every payload byte for byte.
+* The soak harness gave its children the campaign's 300 s lifetime, so the 30-minute soak
+  lost every process at 5 minutes (tests/reliability/soak.py: children now live as long as
+  the soak).
 * There was no supervisor and no TLS: `up --restart on-failure` (shapeform/launcher.py
   `restart_failed`, at most 5 restarts per child, noted in up.log and `metrics.child_restarts`) and
   `up --tls` (shapeform/tls.py: a CA and router certificate made per run with the `openssl`
@@ -64,20 +72,20 @@ NOTES = """## Found and fixed along the way
   snapshot query): about 0.7-1 s idle, several seconds when the machine is busy.
 * The machine was shared with other benchmarks during the campaign (2 cores); the realtime
   figures (and the spread of the maxima) include that load.
-* Not fuzzed: the agent's `agent/<i>/vehicle` feedback key (MAVLink vehicle model only; it goes
-  through the same `Inbox`) and the recorder, which stores every sample, valid or not (counted
-  as malformed, see tests/recorder).
-* Open (not fixed by this campaign): on this 2-core machine, starting a Python process (a
-  restarted localizer, bridge or agent: about a core-second of imports) starves the 50 Hz
-  realtime loops of the others, which then HOLD on stale states or gains for a moment (the
-  localizer row). No HOLD ever names the localizer, so the dependency is CPU, not the bus;
-  candidates are a lower priority for restarted children, or lazier imports.
+* CPU priority of the services: starting a Python process costs about a core-second of
+  imports; on this 2-core machine a restarted localizer starved the 50 Hz loops of the
+  agents and coordinator, which then held on stale states or gains for a moment (1,748 HOLD
+  Commands in 16 of 20 localizer trials in the first campaign, none naming the localizer: the
+  dependency was CPU, not the bus). The localizer and the recorder are off the control path,
+  so they now lower their own priority before their imports (`shapeform/cli.py`
+  `yield_cpu`, nice +10, `SHAPEFORM_SERVICE_NICE` to change it; tests/shapeform/
+  test_cli_priority.py). The localizer rows above are an A/B in one run: restarts alternately
+  at the default and at `SHAPEFORM_SERVICE_NICE=0`.
 * `up --restart on-failure` restarts a child at most 5 times; the 6th crash ends the run (the
   bridge trials are spread over `up` runs of 5 kills for that reason).
 * Bridge restarts "within 1 s": see the bridge table; the restart includes the bridge's Python
   start-up and the launcher's 50 ms poll.
-* The soak in this file is the one the campaign ran (see its duration in the table); the
-  30-minute soak (`--soak-seconds 1800`) was not run for this version of the file (deadline).
+* The soak in this file is the one the campaign ran (see its duration in the table).
 * Reproduce: `.venv/bin/python benchmarks/reliability.py --repeats 20` (about 45 min with the
   30-minute soak; `--soak-seconds 120` for a short one, `--quick` for 4 trials per fault).
 """

@@ -14,15 +14,12 @@ links, the tlog and the session.
 from __future__ import annotations
 
 import logging
-import signal
 import threading
 import time
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager, nullcontext
+from collections.abc import Callable
+from contextlib import nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
-from types import FrameType
-from typing import Any
 
 from bridge.bus import SENDER, BridgeBus
 from bridge.config import BridgeConfig
@@ -31,6 +28,7 @@ from bridge.errors import BridgeConfigError
 from bridge.link import LinkSet, TlogWriter
 from bridge.runner import BridgeRunner
 from protocols.bus import BusConfig, Publisher, declare_liveliness, open_session
+from protocols.lifecycle import stop_on_signals
 from scenario import Scenario
 
 __all__ = ["READY_LINE", "BridgeProcessConfig", "bridge_config_for", "main"]
@@ -77,24 +75,6 @@ class BridgeProcessConfig:
             raise BridgeConfigError(
                 f"the bridge drives agents {list(self.bridge.agents)}, but the scenario "
                 f"{self.scenario.name!r} has agents {list(expected)}")
-
-
-@contextmanager
-def stop_on_signals(stop: threading.Event) -> Iterator[threading.Event]:
-    """Within the block SIGTERM and SIGINT set ``stop`` (main thread only; else a no-op)."""
-    previous: dict[int, Any] = {}
-    if threading.current_thread() is threading.main_thread():
-
-        def on_signal(signum: int, _frame: FrameType | None) -> None:
-            stop.set()
-
-        for signum in (signal.SIGTERM, signal.SIGINT):
-            previous[signum] = signal.signal(signum, on_signal)
-    try:
-        yield stop
-    finally:
-        for signum, handler in previous.items():
-            signal.signal(signum, handler)
 
 
 def _describe(config: BridgeProcessConfig) -> str:

@@ -9,7 +9,6 @@ from typing import TYPE_CHECKING
 import numpy as np
 import zenoh
 
-from agent.lifecycle import Presence
 from coordinator.core import CoordinatorCore
 from coordinator.snapshot import SnapshotStore
 from coordinator.ticks import run_lockstep, run_realtime
@@ -17,6 +16,7 @@ from formation import FormationLaw
 from protocols.bus import Publisher, Received, Receiver, declare_liveliness, subscribe
 from protocols.codec import Inbox, Stamper, encode
 from protocols.keys import agent_sender, all_agents_wildcard, coordinator_status_key, gains_key
+from protocols.lifecycle import Presence
 from protocols.messages import Gains, State, Status
 
 if TYPE_CHECKING:

@@ -13,11 +13,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from agent.lifecycle import Clocks, Presence, StopFlag, stop_on_signals
 from coordinator.errors import CoordinatorConfigError
 from coordinator.loops import CoordinatorRun
 from formation import FormationLaw
 from protocols.bus import BusConfig, open_session
+from protocols.lifecycle import Clocks, Presence, StopFlag, stop_on_signals
 from scenario import Scenario
 from scenario.law import law_for
 

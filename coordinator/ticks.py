@@ -8,7 +8,7 @@ from __future__ import annotations
 import logging
 from typing import TYPE_CHECKING
 
-from agent.lifecycle import sleep_until
+from protocols.lifecycle import sleep_until
 
 if TYPE_CHECKING:
     from coordinator.loops import CoordinatorRun

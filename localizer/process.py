@@ -13,13 +13,10 @@ close the open ticks, publish a last Status and close the session.
 from __future__ import annotations
 
 import logging
-import signal
 import threading
 import time
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from types import FrameType
 from typing import Any
 
 import zenoh
@@ -38,6 +35,7 @@ from protocols.bus import (
 from protocols.codec import Inbox, Stamper
 from protocols.errors import MessageError
 from protocols.keys import all_agents_wildcard, estimate_key, localizer_status_key
+from protocols.lifecycle import stop_on_signals
 from protocols.messages import Bearing, Estimate, Status
 from scenario import Scenario
 
@@ -173,26 +171,8 @@ class Localizer:
                       tick, last["fused_x"], last["fused_y"], extra["fused_ticks"], self.rejected())
 
 
-@contextmanager
-def _stop_on_signals(stop: threading.Event) -> Iterator[None]:
-    """SIGTERM and SIGINT set ``stop`` inside the block (main thread only)."""
-    previous: dict[int, Any] = {}
-    if threading.current_thread() is threading.main_thread():
-
-        def on_signal(_signum: int, _frame: FrameType | None) -> None:
-            stop.set()
-
-        for signum in (signal.SIGTERM, signal.SIGINT):
-            previous[signum] = signal.signal(signum, on_signal)
-    try:
-        yield
-    finally:
-        for signum, handler in previous.items():
-            signal.signal(signum, handler)
-
-
 def main(config: LocalizerConfig) -> int:
     """Run the localizer until SIGTERM/SIGINT (or ``config.stop``); 0 on a clean stop."""
-    with _stop_on_signals(config.stop), open_session(config.bus, retry_s=config.connect_retry_s) as session:
+    with stop_on_signals(config.stop), open_session(config.bus, retry_s=config.connect_retry_s) as session:
         with Publisher(session) as publisher:
             return Localizer(config, session, publisher).run()

@@ -4,7 +4,7 @@
 Modules, one job each: `writer` (RunWriter over mcap's Writer), `core` (Recorder: queue
 and writer thread), `gaps` (per-sender sequence gaps), `positions`, `foxglove` and
 `foxglove_schemas` (the Foxglove views), `reader` and `salvage` (reading whole and cut
-files), `shutdown` (SIGINT/SIGTERM to a stop flag), `names` (names stored in the file).
+files), `names` (names stored in the file).
 On the bus (these import ``protocols`` and ``zenoh``; the modules above do not): `glue`
 (classify and header from the wire contract), `process` (``shapeform record``) and
 `replay` (``shapeform replay``).
@@ -15,7 +15,6 @@ from recorder.errors import ChannelError, NotAnMcapFileError, RecorderError, Wri
 from recorder.gaps import GapCounter, GapReport
 from recorder.positions import PositionFeed
 from recorder.reader import RunFile, RunMessage, read_run
-from recorder.shutdown import StopFlag, stop_on_signals
 from recorder.writer import RunWriter
 
 __all__ = [
@@ -28,8 +27,6 @@ __all__ = [
     "RunFile",
     "RunMessage",
     "read_run",
-    "StopFlag",
-    "stop_on_signals",
     "RecorderError",
     "ChannelError",
     "NotAnMcapFileError",

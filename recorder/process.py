@@ -29,10 +29,10 @@ import zenoh
 
 from protocols.bus import BusConfig, declare_liveliness, open_session
 from protocols.keys import fleet_wildcard, validate_fleet
+from protocols.lifecycle import StopFlag, stop_on_signals
 from recorder.core import DEFAULT_MAX_QUEUE, Recorder, RecorderStats
 from recorder.errors import RecorderError
 from recorder.glue import classify, header, position_feed
-from recorder.shutdown import StopFlag, stop_on_signals
 from recorder.writer import RunWriter
 from scenario import Scenario
 
@@ -158,7 +158,7 @@ def main(config: RecordConfig) -> int:
     """Record until SIGINT/SIGTERM (or `stop_after_s`); 0 when the file was finished."""
     fleet = config.fleet_name
     check(config)
-    with stop_on_signals() as stop:
+    with stop_on_signals(second_interrupts=True) as stop:
         stats, sink = _record(config, stop, fleet)
     print(_summary(Path(config.out), stats, sink), file=config.stream, flush=True)
     return 0

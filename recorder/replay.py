@@ -31,9 +31,9 @@ import zenoh
 
 from protocols.bus import BusConfig, open_session
 from protocols.keys import PREFIX, validate_fleet
+from protocols.lifecycle import StopFlag, stop_on_signals
 from recorder.errors import RecorderError
 from recorder.reader import RunFile, read_run
-from recorder.shutdown import StopFlag, stop_on_signals
 
 __all__ = [
     "REPLAY_PREFIX",
@@ -246,7 +246,7 @@ def main(config: ReplayConfig) -> int:
     source = recorded_fleet(run)
     target = target_fleet(source, config.fleet, allow_recorded_fleet=config.allow_recorded_fleet)
     report = ReplayReport()
-    with stop_on_signals() as stop, open_session(config.bus, retry_s=config.connect_retry_s) as session:
+    with stop_on_signals(second_interrupts=True) as stop, open_session(config.bus, retry_s=config.connect_retry_s) as session:
         with _publishers(session, run, source, target) as pubs:
             print(f"replaying {run.path} ({source}) to fleet {target}", file=config.stream, flush=True)
             _wait_for_subscribers(pubs, config, stop)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator
+from pathlib import Path
 
 import pytest
 
@@ -31,3 +32,15 @@ def spawn() -> Iterator[Callable[..., Child]]:
 def zenoh_router(spawn: Callable[..., Child]) -> tuple[Child, str]:
     """A ``shapeform router`` on a free loopback port: (child, "tcp/127.0.0.1:PORT")."""
     return start_router(spawn)
+
+
+@pytest.fixture
+def secured(spawn: Callable[..., Child], tmp_path: Path) -> tuple[str, Path]:
+    """A router with ``--secure`` auth + the runtime ACL for paper-e1: (endpoint, secrets dir)
+    (tests/runtime/secure_bus.py logs in and counts what gets through)."""
+    from shapeform.secure import prepare_secure
+    from tests.runtime.secure_bus import FLEET
+
+    sec = prepare_secure(tmp_path, fleet=FLEET, n_agents=4)
+    _, endpoint = start_router(spawn, extra_args=sec.router_args())
+    return endpoint, sec.secrets_dir

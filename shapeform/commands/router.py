@@ -12,10 +12,8 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
 import sys
 import threading
-from types import FrameType
 from typing import Any
 
 import zenoh
@@ -23,6 +21,7 @@ import zenoh
 from protocols.bus import ENV_VARS, BusConfig
 from protocols.errors import ProtocolError
 from protocols.keys import validate_fleet
+from protocols.lifecycle import stop_on_signals
 from protocols.security import acl_config
 from scenario import ScenarioError, load_scenario
 from shapeform.commands.check import add_check_arg, run_check
@@ -115,15 +114,7 @@ def main(cfg: BusConfig, *, stop: threading.Event | None = None) -> int:
     stop = stop or threading.Event()
     zcfg = cfg.to_zenoh_config()
     endpoints = _listen_endpoints(cfg, zcfg)
-    previous: dict[int, Any] = {}
-    if threading.current_thread() is threading.main_thread():
-
-        def on_signal(_signum: int, _frame: FrameType | None) -> None:
-            stop.set()
-
-        for signum in (signal.SIGTERM, signal.SIGINT):
-            previous[signum] = signal.signal(signum, on_signal)
-    try:
+    with stop_on_signals(stop):
         try:
             session = zenoh.open(zcfg)
         except zenoh.ZError as exc:
@@ -138,9 +129,6 @@ def main(cfg: BusConfig, *, stop: threading.Event | None = None) -> int:
                 pass
         finally:
             session.close()
-    finally:
-        for signum, handler in previous.items():
-            signal.signal(signum, handler)
     return 0
 
 

@@ -12,12 +12,12 @@ from pathlib import Path
 import pytest
 
 from agent.errors import AgentConfigError, VehicleError
-from agent.lifecycle import StopFlag
 from agent.mavlink_vehicle import LOCKSTEP_REFUSAL, MavlinkVehicle, check_tick_mode
 from agent.process import AgentConfig
 from bridge.errors import BridgeConfigError
 from bridge.process import bridge_config_for
 from protocols.bus import BusConfig
+from protocols.lifecycle import StopFlag
 from scenario import load_scenario
 from shapeform.cli import main as cli_main
 from shapeform.commands.bridge import bridge_specs

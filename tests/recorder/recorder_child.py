@@ -13,7 +13,8 @@ import sys
 import threading
 import time
 
-from recorder import PositionFeed, Recorder, RunWriter, stop_on_signals
+from protocols.lifecycle import stop_on_signals
+from recorder import PositionFeed, Recorder, RunWriter
 from tests.recorder.recorder_helpers import (
     SCENARIO_TOML,
     classify,
@@ -51,7 +52,7 @@ def run_writer(out: str) -> int:
 
 def run_recorder(out: str) -> int:
     feed = PositionFeed("shapeform.State", position_of, edges=[(1, 2)])
-    with stop_on_signals() as stop, RunWriter(out) as writer:
+    with stop_on_signals(second_interrupts=True) as stop, RunWriter(out) as writer:
         writer.add_scenario(SCENARIO_TOML, "sha-test")
         with Recorder(writer, classify=classify, header=header, positions=feed) as rec:
             done = threading.Event()

@@ -11,6 +11,7 @@ import zenoh
 
 from protocols import codec, keys, messages
 from protocols.bus import BusConfig, open_session
+from protocols.lifecycle import StopFlag
 from recorder import RunWriter, read_run
 from recorder.glue import classify
 from recorder.replay import (
@@ -21,7 +22,6 @@ from recorder.replay import (
     rewrite_key,
     target_fleet,
 )
-from recorder.shutdown import StopFlag
 from shapeform import cli
 from tests.helpers import REPO, shapeform_cmd
 

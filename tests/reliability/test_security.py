@@ -6,73 +6,23 @@ or in the MCAP file."""
 from __future__ import annotations
 
 import stat
-import threading
 from collections.abc import Callable
 from pathlib import Path
 
 import pytest
-import zenoh
 
-from protocols.bus import BusConfig, open_session
 from protocols.keys import cmd_key, gains_key, state_key
-from protocols.security import read_credentials, read_password
-from shapeform.secure import LAUNCHER_USER, prepare_secure
-from tests.helpers import Child, shapeform_cmd, start_router, wait_until
+from protocols.security import read_credentials
+from tests.helpers import Child, shapeform_cmd
 from tests.runtime.fleet import SCENARIOS
+from tests.runtime.secure_bus import FLEET, puts_delivered
 
-FLEET = "paper-e1"
 FORGERIES = 1000
 
 
-def _login(endpoint: str, secrets_dir: Path, user: str) -> BusConfig:
-    password = read_password(secrets_dir / user, user=user)
-    return BusConfig(mode="client", connect=(endpoint,), user=user, password=password)
-
-
-@pytest.fixture
-def secured(spawn: Callable[..., Child], tmp_path: Path) -> tuple[str, Path]:
-    sec = prepare_secure(tmp_path, fleet=FLEET, n_agents=4)
-    _, endpoint = start_router(spawn, extra_args=sec.router_args())
-    return endpoint, sec.secrets_dir
-
-
-#: Plain puts default to congestion control DROP: under load a control put could be dropped
-#: and the wait for all of them time out. BLOCK gives every put, forged or not, its chance.
-BLOCK = zenoh.CongestionControl.BLOCK
-
-
 def _forge(endpoint: str, secrets: Path, user: str, targets: dict[str, str], control: str) -> dict[str, int]:
-    """``user`` puts FORGERIES times on every target key; returns deliveries per target.
-
-    ``control`` is a key ``user`` may put on: the run waits until its FORGERIES puts
-    arrived, so the forged puts (interleaved, same session) had every chance to arrive.
-    """
-    received = dict.fromkeys([*targets, "control"], 0)
-    lock = threading.Lock()
-
-    def counter(name: str) -> Callable[[zenoh.Sample], None]:
-        def count(_sample: zenoh.Sample) -> None:
-            with lock:
-                received[name] += 1
-        return count
-
-    with open_session(_login(endpoint, secrets, LAUNCHER_USER)) as watcher, \
-            open_session(_login(endpoint, secrets, user)) as attacker:
-        subs = [watcher.declare_subscriber(key, counter(name)) for name, key in targets.items()]
-        subs.append(watcher.declare_subscriber(control, counter("control")))
-        wait_until(lambda: attacker.put(control, b"{}") or received["control"] > 0, timeout=10,
-                   interval=0.05, what="the subscriptions to reach the router")
-        with lock:
-            received["control"] = 0
-        for k in range(FORGERIES):
-            for key in targets.values():
-                attacker.put(key, b'{"forged": %d}' % k, congestion_control=BLOCK)
-            attacker.put(control, b"{}", congestion_control=BLOCK)
-        wait_until(lambda: received["control"] >= FORGERIES, timeout=30, interval=0.05,
-                   what="every control put")
-        for sub in subs:
-            sub.undeclare()
-    return received
+    """``user`` puts FORGERIES times on every target key and on ``control``, its own key."""
+    return puts_delivered(endpoint, secrets, user, targets, control_user=user, control=control, puts=FORGERIES)
 
 
 def test_an_agent_forging_others_keys_gains_and_commands_delivers_0_of_1000(secured: tuple[str, Path]) -> None:
@@ -85,34 +35,9 @@ def test_an_agent_forging_others_keys_gains_and_commands_delivers_0_of_1000(secu
 
 def _recorder_puts(endpoint: str, secrets: Path, targets: dict[str, str]) -> dict[str, int]:
     """The recorder user puts FORGERIES times on each target key; agent-2 puts on its own key
-    (the control) in between; returns deliveries per target and "control"."""
-    received = dict.fromkeys([*targets, "control"], 0)
-    lock = threading.Lock()
-
-    def counter(name: str) -> Callable[[zenoh.Sample], None]:
-        def count(_sample: zenoh.Sample) -> None:
-            with lock:
-                received[name] += 1
-        return count
-
-    with open_session(_login(endpoint, secrets, LAUNCHER_USER)) as watcher, \
-            open_session(_login(endpoint, secrets, "recorder")) as recorder, \
-            open_session(_login(endpoint, secrets, "agent-2")) as agent2:
-        subs = [watcher.declare_subscriber(key, counter(name)) for name, key in targets.items()]
-        control = state_key(FLEET, 2)
-        subs.append(watcher.declare_subscriber(control, counter("control")))
-        wait_until(lambda: agent2.put(control, b"{}") or received["control"] > 0, timeout=10, interval=0.05,
-                   what="the subscriptions to reach the router")
-        with lock:
-            received["control"] = 0
-        for k in range(FORGERIES):
-            for key in targets.values():
-                recorder.put(key, b'{"forged": %d}' % k, congestion_control=BLOCK)
-            agent2.put(control, b"{}", congestion_control=BLOCK)
-        wait_until(lambda: received["control"] >= FORGERIES, timeout=30, interval=0.05, what="every control put")
-        for sub in subs:
-            sub.undeclare()
-    return received
+    (the control) in between."""
+    return puts_delivered(endpoint, secrets, "recorder", targets, control_user="agent-2",
+                          control=state_key(FLEET, 2), puts=FORGERIES)
 
 
 def test_the_recorder_user_cannot_publish(secured: tuple[str, Path]) -> None:

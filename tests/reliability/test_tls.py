@@ -1,5 +1,6 @@
 """``up --tls``: certificates made at test time (shapeform.tls, the openssl tool); a client
-without the run's CA, or with another CA, cannot connect; the run itself works over TLS."""
+without the run's CA, or with another CA, cannot connect; the run itself works over TLS,
+and the private key appears in no log, no output and not in the MCAP."""
 
 from __future__ import annotations
 
@@ -47,3 +48,12 @@ def test_up_tls_secure_record_runs_over_tls(spawn: Callable[..., Child], tmp_pat
     assert metrics["ticks"] == 100 and metrics["observed"]["carried_forward"] == 0
     assert "router listening on tls/127.0.0.1:" in (run_dir / "logs" / "router.log").read_text()
     assert not (run_dir / "tls" / "ca.key").exists()  # the CA signs once, then its key is gone
+    key = run_dir / "tls" / "router.key"
+    body = b"".join(line for line in key.read_bytes().splitlines() if line and not line.startswith(b"-----"))
+    assert len(body) > 1000 and (key.stat().st_mode & 0o077) == 0
+    output = b"".join(line.encode() for line in child.stdout_lines + child.stderr_lines)
+    public = [p for p in run_dir.rglob("*") if p.is_file() and p != key]
+    assert run_dir / "run.mcap" in public
+    for where, data in [("up output", output)] + [(str(p), p.read_bytes()) for p in public]:
+        flat = b"".join(data.split())  # a key split over lines or JSON-escaped still shows
+        assert body[:64] not in flat and body[-64:] not in flat, f"the router's private key is in {where}"

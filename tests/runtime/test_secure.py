@@ -4,35 +4,18 @@ from __future__ import annotations
 
 import json
 import stat
-import threading
 from collections.abc import Callable
 from pathlib import Path
 
 import pytest
-import zenoh
 
 from protocols.bus import BusConfig, open_session
 from protocols.errors import BusOpenError
 from protocols.keys import gains_key, state_key
-from protocols.security import read_credentials, read_password
-from shapeform.secure import LAUNCHER_USER, prepare_secure
-from tests.helpers import Child, shapeform_cmd, start_router, wait_until
+from protocols.security import read_credentials
+from tests.helpers import Child, shapeform_cmd
 from tests.runtime.fleet import SCENARIOS
-
-FLEET = "paper-e1"
-
-
-def _login(endpoint: str, secrets_dir: Path, user: str) -> BusConfig:
-    password = read_password(secrets_dir / user, user=user)
-    return BusConfig(mode="client", connect=(endpoint,), user=user, password=password)
-
-
-@pytest.fixture
-def secured(spawn: Callable[..., Child], tmp_path: Path) -> tuple[str, Path]:
-    """A router with auth + the runtime ACL for paper-e1: (endpoint, secrets dir)."""
-    sec = prepare_secure(tmp_path, fleet=FLEET, n_agents=4)
-    _, endpoint = start_router(spawn, extra_args=sec.router_args())
-    return endpoint, sec.secrets_dir
+from tests.runtime.secure_bus import FLEET, puts_delivered
 
 
 def test_no_or_wrong_credentials_cannot_connect(secured: tuple[str, Path]) -> None:
@@ -45,34 +28,12 @@ def test_no_or_wrong_credentials_cannot_connect(secured: tuple[str, Path]) -> No
 
 
 def test_agent_cannot_put_on_another_agent_or_the_gains(secured: tuple[str, Path]) -> None:
+    """The quick version of tests/reliability/test_security.py (20 puts each)."""
     endpoint, secrets = secured
-    received: dict[str, int] = {"agent-2": 0, "gains": 0, "agent-1": 0}
-    lock = threading.Lock()
-
-    def counter(name: str) -> Callable[[zenoh.Sample], None]:
-        def count(_sample: zenoh.Sample) -> None:
-            with lock:
-                received[name] += 1
-        return count
-
-    with open_session(_login(endpoint, secrets, LAUNCHER_USER)) as watcher, \
-            open_session(_login(endpoint, secrets, "agent-1")) as agent1:
-        subs = [watcher.declare_subscriber(state_key(FLEET, 2), counter("agent-2")),
-                watcher.declare_subscriber(gains_key(FLEET), counter("gains")),
-                watcher.declare_subscriber(state_key(FLEET, 1), counter("agent-1"))]
-
-        def probe_round() -> bool:
-            agent1.put(state_key(FLEET, 2), b'{"forged": true}')
-            agent1.put(gains_key(FLEET), b'{"forged": true}')
-            agent1.put(state_key(FLEET, 1), b'{"own": true}')
-            with lock:
-                return received["agent-1"] >= 3
-
-        wait_until(probe_round, timeout=10, interval=0.05, what="agent-1's put on its own key (control)")
-        for sub in subs:
-            sub.undeclare()
-    assert received["agent-2"] == 0
-    assert received["gains"] == 0
+    targets = {"agent-2": state_key(FLEET, 2), "gains": gains_key(FLEET)}
+    received = puts_delivered(endpoint, secrets, "agent-1", targets, control_user="agent-1",
+                              control=state_key(FLEET, 1), puts=20)
+    assert received["control"] >= 20 and (received["agent-2"], received["gains"]) == (0, 0)
 
 
 @pytest.mark.slow

@@ -1,10 +1,15 @@
-"""Process plumbing shared by every bus process (agent, coordinator, later the localizer).
+"""How every bus process lives and stops: the process side of the contract (DESIGN.md §2).
 
-* :class:`StopFlag` — set by SIGTERM/SIGINT so that the process leaves its loops and
-  closes its sessions in their ``with`` blocks (DESIGN.md §2: an unclosed session hangs).
+A stop signal only sets a flag; the process leaves its loops and closes its sessions and
+files in their ``with`` blocks, so its liveliness token vanishes and an MCAP file ends
+with its summary (an unclosed zenoh session hangs the interpreter). One copy, used by the
+agent, coordinator, localizer, bridge, router, recorder, replay and ``up``:
+
+* :class:`StopFlag` — a stop request (``threading.Event``-like) with its first reason;
+* :func:`stop_on_signals` — SIGTERM and SIGINT set a flag within a ``with`` block;
+* :class:`Clocks` and :func:`sleep_until` — injected clocks (monotonic s for timeouts,
+  wall-clock ns for headers and the realtime tick grid);
 * :class:`Presence` — who is alive, from the liveliness tokens ``shapeform/<fleet>/alive/*``.
-* :class:`Clocks` — the injected clocks: monotonic seconds for timeouts, wall-clock ns
-  for headers and the realtime tick grid.
 """
 
 from __future__ import annotations
@@ -12,17 +17,19 @@ from __future__ import annotations
 import signal
 import threading
 import time
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from types import FrameType
-from typing import Any
+from typing import Any, TypeVar
 
 import zenoh
 
 from protocols.bus import watch_liveliness
 
-__all__ = ["Clocks", "StopFlag", "sleep_until", "Presence", "stop_on_signals"]
+__all__ = ["Clocks", "StopFlag", "sleep_until", "stop_on_signals", "Presence", "DEFAULT_SIGNALS"]
+
+DEFAULT_SIGNALS: tuple[signal.Signals, ...] = (signal.SIGTERM, signal.SIGINT)
 
 
 @dataclass(frozen=True)
@@ -34,11 +41,13 @@ class Clocks:
 
 
 class StopFlag:
-    """A stop request: a threading.Event with the first reason given (safe in signal handlers)."""
+    """A stop request: a threading.Event with the first reason given (safe in signal
+    handlers). ``signal`` is the stop signal, None when stopped otherwise."""
 
     def __init__(self) -> None:
         self._event = threading.Event()
         self.reason: str | None = None
+        self.signal: signal.Signals | None = None
 
     def set(self, reason: str = "stop requested") -> None:
         if self.reason is None:
@@ -48,9 +57,9 @@ class StopFlag:
     def is_set(self) -> bool:
         return self._event.is_set()
 
-    def wait(self, timeout: float) -> bool:
-        """Sleep up to ``timeout`` s; True as soon as a stop was requested."""
-        return self._event.wait(max(0.0, timeout))
+    def wait(self, timeout: float | None = None) -> bool:
+        """Sleep up to ``timeout`` s (None: until set); True as soon as a stop was requested."""
+        return self._event.wait(None if timeout is None else max(0.0, timeout))
 
 
 def sleep_until(clocks: Clocks, stop: StopFlag, t_ns: int) -> bool:
@@ -63,19 +72,36 @@ def sleep_until(clocks: Clocks, stop: StopFlag, t_ns: int) -> bool:
             return False
 
 
+_Flag = TypeVar("_Flag", StopFlag, threading.Event)
+
+
 @contextmanager
-def stop_on_signals(stop: StopFlag) -> Iterator[StopFlag]:
-    """Within the block SIGTERM and SIGINT set ``stop`` (main thread only; else a no-op)."""
+def stop_on_signals(stop: _Flag | None = None, *, signals: Sequence[signal.Signals] = DEFAULT_SIGNALS,
+                    second_interrupts: bool = False) -> Iterator[_Flag | StopFlag]:
+    """Within the block the ``signals`` set ``stop`` (a new StopFlag when None, yielded);
+    the previous handlers come back on exit. Off the main thread (a process run inside a
+    test) Python cannot take signals: then a no-op. With ``second_interrupts`` a second
+    signal raises KeyboardInterrupt, so a stuck shutdown can still be interrupted (the
+    recorder's file is then cut, as after a kill)."""
+    flag: Any = StopFlag() if stop is None else stop
     previous: dict[int, Any] = {}
     if threading.current_thread() is threading.main_thread():
 
         def on_signal(signum: int, _frame: FrameType | None) -> None:
-            stop.set(signal.Signals(signum).name)
+            sig = signal.Signals(signum)
+            if second_interrupts and flag.is_set():
+                raise KeyboardInterrupt(f"second stop signal ({sig.name})")
+            if isinstance(flag, StopFlag):
+                if flag.signal is None:
+                    flag.signal = sig
+                flag.set(sig.name)
+            else:
+                flag.set()
 
-        for signum in (signal.SIGTERM, signal.SIGINT):
+        for signum in signals:
             previous[signum] = signal.signal(signum, on_signal)
     try:
-        yield stop
+        yield flag
     finally:
         for signum, handler in previous.items():
             signal.signal(signum, handler)
