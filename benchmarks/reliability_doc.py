@@ -210,6 +210,11 @@ def _soak(s: dict[str, Any]) -> list[str]:
         f"{max(s['rss_first'].values()) / MIB:.1f} MiB |" if s["rss_first"] else "| RSS | – |",
         f"| RSS growth per process (same PID) | max {growth[worst] / MIB:.2f} MiB ({worst}), median "
         f"{statistics.median(growth.values()) / MIB:.2f} MiB |" if worst else "| RSS growth | – |",
+        *(["| RSS growth, first half / second half of each process's samples | "
+           + ", ".join(f"{name} {a / MIB:.2f} / {b / MIB:.2f}" for name, (a, b) in
+                       sorted(s["rss_growth_halves"].items(), key=lambda kv: -sum(kv[1]))[:4])
+           + f" MiB (the 4 largest; second half max {max(b for _, b in s['rss_growth_halves'].values()) / MIB:.2f} MiB) |"]
+          if s.get("rss_growth_halves") else []),
         f"| missed agent ticks (no Command, outside the victim's outage) | {s['missed_ticks']} of "
         f"{s['expected_ticks']} ({100 * s['missed_ticks'] / max(1, s['expected_ticks']):.2f} %) |",
         f"| time to HOLD p50 / max, then time to resume p50 / max (ms) | {_ms([t['hold_s'] for t in trials])} "

@@ -8,11 +8,13 @@ those modules; processes receive typed configs.
 from __future__ import annotations
 
 import argparse
+import faulthandler
 import importlib
 import os
+import signal
 import sys
 
-__all__ = ["main", "build_parser", "COMMAND_MODULES", "OFF_CONTROL_PATH", "SERVICE_NICE_ENV"]
+__all__ = ["main", "build_parser", "COMMAND_MODULES", "OFF_CONTROL_PATH", "SERVICE_NICE_ENV", "DUMP_SIGNAL"]
 
 #: Command modules under ``shapeform.commands``, in the order `--help` lists them.
 COMMAND_MODULES: tuple[str, ...] = (
@@ -40,6 +42,12 @@ COMMAND_MODULES: tuple[str, ...] = (
 OFF_CONTROL_PATH = frozenset({"localizer", "record"})
 #: Their niceness increment (default 10; 0 keeps the launcher's priority).
 SERVICE_NICE_ENV = "SHAPEFORM_SERVICE_NICE"
+
+
+#: Every shapeform process writes the Python stack of each of its threads to stderr on this
+#: signal (faulthandler: works while the main thread is blocked in C code) and goes on.
+#: ``up`` sends it to a child that ignored SIGTERM for the grace period, before SIGKILL.
+DUMP_SIGNAL = signal.SIGUSR1
 
 
 def yield_cpu(command: str | None) -> int:
@@ -83,6 +91,7 @@ def build_parser(*, only: str | None = None) -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     words = sys.argv[1:] if argv is None else argv
     first = words[0] if words else None
+    faulthandler.register(DUMP_SIGNAL, file=sys.stderr, all_threads=True)
     yield_cpu(first)
     parser = build_parser(only=first if first in COMMAND_MODULES else None)
     args = parser.parse_args(words)

@@ -28,6 +28,8 @@ from datetime import datetime
 from pathlib import Path
 from typing import TextIO
 
+from shapeform.cli import DUMP_SIGNAL
+
 __all__ = [
     "PHASE_ROUTER",
     "PHASE_SERVICE",
@@ -38,6 +40,9 @@ __all__ = [
     "LaunchError",
     "shapeform_argv",
 ]
+
+#: How long a child's stack dump (shapeform.cli.DUMP_SIGNAL) may take before SIGKILL.
+DUMP_WAIT_S = 0.5
 
 PHASE_ROUTER = 0
 PHASE_SERVICE = 1  # recorder, localizer, bridge: up before the fleet starts ticking
@@ -238,7 +243,12 @@ class Launcher:
                     child.proc.wait(timeout=max(0.0, deadline - time.monotonic()))
                 except subprocess.TimeoutExpired:
                     self.note(f"{child.spec.name} (pid {child.pid}) ignored SIGTERM for "
-                              f"{self.grace_s:.0f} s; killing it")
+                              f"{self.grace_s:.0f} s; its threads' stacks follow in its log; killing it")
+                    child.signal(DUMP_SIGNAL)  # faulthandler in shapeform.cli: where it hangs
+                    try:
+                        child.proc.wait(timeout=DUMP_WAIT_S)
+                    except subprocess.TimeoutExpired:
+                        pass
                     child.signal(signal.SIGKILL)
                     child.proc.wait(timeout=10)
 

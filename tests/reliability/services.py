@@ -100,11 +100,20 @@ def up_sigterm_trial(scenario: Path, run_dir: Path, rng: random.Random, *, after
     log = (run_dir / "up.log").read_text(encoding="utf-8")
     pids = [int(p) for p in re.findall(r"started \S+ \(pid (\d+)\)", log)]
     alive = [p for p in pids if psutil.pid_exists(p) and psutil.Process(p).status() != psutil.STATUS_ZOMBIE]
-    child_codes = re.findall(r"ignored SIGTERM", log)
+    hung = re.findall(r"\] (\S+) \(pid \d+\) ignored SIGTERM", log)
     rf = read_run(mcap)
     return {"code": code, "exit_s": exit_s, "children": len(pids), "alive_after": len(alive),
-            "killed_after_grace": len(child_codes), "mcap_complete": not rf.truncated,
-            "messages": rf.message_count}
+            "killed_after_grace": len(hung), "mcap_complete": not rf.truncated,
+            "messages": rf.message_count,
+            # the stacks a hung child dumped before its SIGKILL (shapeform.cli.DUMP_SIGNAL)
+            "hung": {name: _tail(run_dir / "logs" / f"{name}.log", 60) for name in hung}}
+
+
+def _tail(path: Path, lines: int) -> list[str]:
+    try:
+        return path.read_text(encoding="utf-8", errors="replace").splitlines()[-lines:]
+    except OSError as exc:
+        return [f"({exc})"]
 
 
 def bridge_trials(scenario: Path, run_dir: Path, rng: random.Random, *, trials: int) -> list[dict[str, Any]]:

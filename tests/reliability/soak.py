@@ -1,7 +1,8 @@
 """Realtime soak (issue "Soak"): n agents at ``rate_hz`` for ``seconds`` on a generated
 Henneberg scenario, with a fault every ``fault_every_s`` (alternately an agent SIGKILLed and
 restarted, and the coordinator SIGSTOPped and continued). Measures each process's RSS
-(psutil, sampled every few seconds after a warm-up), missed ticks (agent ticks without a
+(psutil, sampled every few seconds after a warm-up; growth over the first and second half
+of each PID's samples tells a leak from a warm-up), missed ticks (agent ticks without a
 Command on the bus, outside the victims' own outages) and every process's reject counters.
 Shared by ``benchmarks/reliability.py`` (30 min) and tests/reliability/test_soak.py (60 s).
 """
@@ -70,9 +71,17 @@ def _missed(run: Run, outages: dict[int, list[tuple[int, int]]], last_tick: int)
     return missed, expected
 
 
+def _halves(points: list[tuple[float, int]]) -> tuple[int, int]:
+    """RSS growth (bytes) over the first and the second half of a process's samples: a leak
+    grows in both; a warm-up (caches, allocator pools) grows in the first only."""
+    mid = len(points) // 2
+    return points[mid][1] - points[0][1], points[-1][1] - points[mid][1]
+
+
 def soak(directory: Path, *, n: int = 10, rate_hz: int = 20, seconds: float = 60.0, fault_every_s: float = 25.0,
          seed: int = 1, log: Any = print) -> dict[str, Any]:
-    """Run the soak; returns RSS growth per process, missed ticks, rejects and the fault trials."""
+    """Run the soak; returns RSS growth per process (whole, by halves, and a thinned series),
+    missed ticks, rejects and the fault trials."""
     rng = random.Random(seed)
     path = write_soak_scenario(directory, n, rate_hz=rate_hz, seconds=seconds)
     faults = ["agent SIGKILL + restart", "coordinator SIGSTOP + SIGCONT"]
@@ -83,6 +92,7 @@ def soak(directory: Path, *, n: int = 10, rate_hz: int = 20, seconds: float = 60
         t0 = time.monotonic()
         first: dict[str, tuple[int, int]] = {}
         last: dict[str, tuple[int, int]] = {}
+        series: dict[str, list[tuple[float, int]]] = {}  # name -> (s since start, RSS) of its current PID
         trials, outages = [], {}
         next_fault, next_sample = t0 + fault_every_s, t0 + WARMUP_S
         end = t0 + seconds - 3.0 / rate_hz * 20
@@ -92,7 +102,9 @@ def soak(directory: Path, *, n: int = 10, rate_hz: int = 20, seconds: float = 60
                 for name, (pid, rss) in _rss(run).items():
                     if name not in first or first[name][0] != pid:
                         first[name] = (pid, rss)  # a restarted process starts its own baseline
+                        series[name] = []
                     last[name] = (pid, rss)
+                    series[name].append((round(now - t0, 1), rss))
                 next_sample = now + SAMPLE_EVERY_S
             if now >= next_fault and now + 6.0 < end:
                 fault = faults[len(trials) % len(faults)]
@@ -112,7 +124,9 @@ def soak(directory: Path, *, n: int = 10, rate_hz: int = 20, seconds: float = 60
         codes = run.wait_done(timeout=seconds + 120)
         err = run.final_shape_error()
     growth = {name: last[name][1] - first[name][1] for name in last if first.get(name, (None,))[0] == last[name][0]}
+    halves = {name: _halves(points) for name, points in series.items() if len(points) >= 4}
     return {"n": n, "rate_hz": rate_hz, "seconds": seconds, "trials": trials, "codes": codes,
             "rss_first": {k: v[1] for k, v in first.items()}, "rss_growth": growth,
+            "rss_growth_halves": halves, "rss_series": {k: v[:: max(1, len(v) // 60)] for k, v in series.items()},
             "missed_ticks": missed, "expected_ticks": expected, "rejects": statuses,
             "shape_error": err, "converged": err < 1e-3, "stale_applied": run.tap.stale_applied()}

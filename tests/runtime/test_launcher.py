@@ -93,3 +93,31 @@ def test_up_stops_every_child_by_pid_on_sigterm(spawn: Callable[..., Child], tmp
         assert not psutil.pid_exists(pid) or psutil.Process(pid).status() == psutil.STATUS_ZOMBIE
     merged = (tmp_path / "up.log").read_text()
     assert "agent-2: stopping at tick" in merged and "coordinator: stopping at tick" in merged
+
+
+def test_every_process_dumps_its_stacks_on_sigusr1_and_goes_on(spawn: Callable[..., Child]) -> None:
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    router = spawn(shapeform_cmd("router", "--listen", endpoint), timeout=60)
+    router.wait_for_line(r"^router listening on ", timeout=30)
+    router.proc.send_signal(sig.SIGUSR1)
+    wait_until(lambda: any("most recent call first" in line for line in router.stderr_lines), timeout=10,
+               what="the stack dump on stderr")
+    assert any('File "' in line and "router.py" in line for line in router.stderr_lines)
+    assert router.proc.poll() is None  # a dump, not an exit
+    router.proc.send_signal(sig.SIGTERM)
+    assert router.proc.wait(timeout=30) == 0
+
+
+def test_a_child_that_ignores_sigterm_is_killed_after_the_grace_period(tmp_path: Path) -> None:
+    """SIGSTOP keeps the router from handling SIGTERM: the launcher notes it, asks for the
+    stacks (SIGUSR1, pending in a stopped process) and SIGKILLs it after ``grace_s``."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    with Launcher(tmp_path, out=(tmp_path / "o.txt").open("w"), grace_s=1.0) as launcher:
+        launcher.start_all([ChildSpec("router", ("router", "--listen", endpoint), phase=PHASE_ROUTER,
+                                      ready=r"^router listening on ")])
+        (router,) = launcher.children
+        router.signal(sig.SIGSTOP)
+        launcher.stop_all()
+        assert router.poll() == -sig.SIGKILL
+    log = (tmp_path / "up.log").read_text()
+    assert f"router (pid {router.pid}) ignored SIGTERM for 1 s; its threads' stacks follow in its log; killing it" in log
