@@ -17,6 +17,7 @@ import random
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -61,17 +62,39 @@ def faults(repeats: int, rng: random.Random, only: list[str] | None = None) -> d
     return out
 
 
-def services(repeats: int, rng: random.Random, tmp: Path) -> dict[str, Any]:
-    out: dict[str, Any] = {"localizer": [], "localizer_nice0": [], "recorder": [], "up": []}
-    # A/B in one run: the localizer restarted alternately at its default lower priority
-    # (shapeform.cli.yield_cpu) and at the launcher's (SHAPEFORM_SERVICE_NICE=0).
-    with Run(E4, ("--mode", "realtime", "--duration", str(16 * repeats + 20)), fleet="rel-loc") as run:
+def localizer_ab(repeats: int, rng: random.Random, tmp: Path, *, loaded: bool) -> dict[str, list[dict[str, Any]]]:
+    """The localizer restarted ``repeats`` times at its default lower priority
+    (shapeform.cli.yield_cpu) and ``repeats`` times at the launcher's
+    (SHAPEFORM_SERVICE_NICE=0), alternately in one E4 run. ``loaded``: meanwhile a second fleet
+    (the soak's 10 agents at 20 Hz, no faults) shares the machine, as in the first campaign."""
+    suffix = "_loaded" if loaded else ""
+    out: dict[str, list[dict[str, Any]]] = {f"localizer{suffix}": [], f"localizer{suffix}_nice0": []}
+    span = 16 * repeats + 20
+    load = None
+    if loaded:
+        (tmp / "load").mkdir(exist_ok=True)
+        load = threading.Thread(target=soak, args=(tmp / "load",), daemon=True,
+                                kwargs={"n": 10, "rate_hz": 20, "seconds": span + 60.0, "fault_every_s": 1e9,
+                                        "log": lambda _line: None})
+        load.start()
+        time.sleep(20.0)  # the load fleet's start-up
+    with Run(E4, ("--mode", "realtime", "--duration", str(span)), fleet=f"rel-loc{suffix}") as run:
         start_localizer(run)
-        run.wait_tick(5)
+        run.wait_tick(5, timeout=120)
         for k in range(2 * repeats):
-            name, env = ("localizer", None) if k % 2 == 0 else ("localizer_nice0", {"SHAPEFORM_SERVICE_NICE": "0"})
+            name = f"localizer{suffix}" + ("" if k % 2 == 0 else "_nice0")
+            env = None if k % 2 == 0 else {"SHAPEFORM_SERVICE_NICE": "0"}
             out[name].append(localizer_trial(run, rng, env=env))
             _log(f"  {name}: {out[name][-1]}")
+    if load is not None:
+        load.join(timeout=span + 300)
+    return out
+
+
+def services(repeats: int, rng: random.Random, tmp: Path) -> dict[str, Any]:
+    out: dict[str, Any] = {"recorder": [], "up": []}
+    out.update(localizer_ab(repeats, rng, tmp, loaded=False))
+    out.update(localizer_ab(repeats, rng, tmp, loaded=True))
     with Run(E1, ("--mode", "realtime", "--duration", str(7 * repeats + 20)), fleet="rel-rec") as run:
         run.wait_tick(5)
         for k in range(repeats):
@@ -195,10 +218,13 @@ def main(argv: list[str] | None = None) -> int:
         results.update({k: v for k, v in old.items() if k in SECTIONS})
         results["seconds"] = old.get("seconds", {})
         results["load"] = old.get("load", {})
+        results["ran"] = old.get("ran", {})
+        results["started"] = old.get("started", results["started"])  # the whole campaign's start
     with tempfile.TemporaryDirectory() as tmp:
         for section in args.only or SECTIONS:
             t0 = time.monotonic()
             load0 = os.getloadavg()[0]
+            results.setdefault("ran", {})[section] = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
             _log(f"== {section}")
             if section == "faults":
                 results["faults"] = {**results.get("faults", {}), **faults(repeats, rng, args.fault)}
