@@ -57,6 +57,18 @@ NOTES = """## Found and fixed along the way
   `up --tls` (shapeform/tls.py: a CA and router certificate made per run with the `openssl`
   tool, no Python crypto package; the `cryptography` package was not needed) were added.
 
+## Seen and not explained
+
+* SIGTERM to `up`: in one run of the services section (2026-12-13 10:49 UTC, 20 trials) agent-3
+  ignored SIGTERM for the 5 s grace period twice and was SIGKILLed by `up` (its log ended at
+  its start line; the other children logged "stopping" within 20 ms; no child was left and the
+  MCAP was complete both times). Not seen again in 90 more trials: 30 direct `up` runs, 20 with
+  the campaign's own trial function and faulthandler armed, the 20 of the table above, and 20
+  with a second 10-agent fleet loading the machine. Since then every process dumps its
+  threads' stacks on SIGUSR1 and `up` sends it before the SIGKILL (shapeform/cli.py,
+  shapeform/launcher.py, tests/runtime/test_launcher.py), so the next occurrence says where
+  the agent was; the trial records those stacks (`hung` in docs/RELIABILITY.json).
+
 ## How the figures were taken, and their limits
 
 * HOLD is counted only when its reason names the fault (`stale state from agent-<i>`,
@@ -73,20 +85,28 @@ NOTES = """## Found and fixed along the way
   snapshot query): about 0.7-1 s idle, several seconds when the machine is busy.
 * The machine was shared with other benchmarks during the campaign (2 cores); the realtime
   figures (and the spread of the maxima) include that load.
-* CPU priority of the services: starting a Python process costs about a core-second of
-  imports; on this 2-core machine a restarted localizer starved the 50 Hz loops of the
-  agents and coordinator, which then held on stale states or gains for a moment (1,748 HOLD
-  Commands in 16 of 20 localizer trials in the first campaign, none naming the localizer: the
-  dependency was CPU, not the bus). The localizer and the recorder are off the control path,
-  so they now lower their own priority before their imports (`shapeform/cli.py`
-  `yield_cpu`, nice +10, `SHAPEFORM_SERVICE_NICE` to change it; tests/shapeform/
-  test_cli_priority.py). The localizer rows above are an A/B in one run: restarts alternately
-  at the default and at `SHAPEFORM_SERVICE_NICE=0`.
+* CPU priority of the services. In the first campaign a restarted localizer came with
+  1,748 agent HOLD Commands in 16 of 20 trials, none naming the localizer (stale states or
+  gains: the 50 Hz loops were starved of CPU, the localizer is not on their path), while a
+  12-process soak test shared the 2 cores. The localizer and the recorder now lower their own
+  priority before their imports (`shapeform/cli.py` `yield_cpu`, nice +10,
+  `SHAPEFORM_SERVICE_NICE` to change it; tests/shapeform/test_cli_priority.py). The four
+  localizer rows above are two A/B runs, restarts alternating between the default and
+  `SHAPEFORM_SERVICE_NICE=0`: on a quiet machine neither causes a HOLD, so the first
+  campaign's HOLDs came from the outside load, not from the restart; with a second 10-agent
+  fleet at 20 Hz sharing the machine the niced restarts caused none and the nice-0 restarts
+  3 in 1 trial. Too few to call the priority a measured fix; it is kept because a service
+  off the control path should never compete with it.
 * `up --restart on-failure` restarts a child at most 5 times; the 6th crash ends the run (the
   bridge trials are spread over `up` runs of 5 kills for that reason).
 * Bridge restarts "within 1 s": see the bridge table; the restart includes the bridge's Python
   start-up and the launcher's 50 ms poll.
-* The soak in this file is the one the campaign ran (see its duration in the table).
+* The soak: RSS grows in the first minutes (pools, caches, the coordinator's buffers after
+  its first SIGSTOP backlog) and then stays flat; the "first half / second half" row tells a
+  leak (growth in both) from that warm-up. A restarted agent is a new PID: its growth counts
+  from its restart. A first 30-minute soak (2026-12-13 10:13 UTC, before the RSS series was
+  kept) gave 116 of 359,123 missed ticks, RSS growth max 3.70 MiB (coordinator), 0 stale
+  commands applied, 0 rejects, exit codes [0], converged.
 * Reproduce: `.venv/bin/python benchmarks/reliability.py --repeats 20` (about 45 min with the
   30-minute soak; `--soak-seconds 120` for a short one, `--quick` for 4 trials per fault).
 """
