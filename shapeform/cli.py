@@ -50,6 +50,15 @@ SERVICE_NICE_ENV = "SHAPEFORM_SERVICE_NICE"
 DUMP_SIGNAL = signal.SIGUSR1
 
 
+def _dump_stacks_on_signal() -> None:
+    """Arm :data:`DUMP_SIGNAL`; a no-op when stderr is no file (``main`` called in-process
+    with a captured stderr, as tests do)."""
+    try:
+        faulthandler.register(DUMP_SIGNAL, file=sys.stderr, all_threads=True)
+    except (AttributeError, OSError, ValueError):  # io.UnsupportedOperation is an OSError
+        pass
+
+
 def yield_cpu(command: str | None) -> int:
     """Lower this process's priority if ``command`` is off the control path, before its
     imports; returns the increment applied. A bad value of ``SHAPEFORM_SERVICE_NICE``
@@ -91,7 +100,7 @@ def build_parser(*, only: str | None = None) -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     words = sys.argv[1:] if argv is None else argv
     first = words[0] if words else None
-    faulthandler.register(DUMP_SIGNAL, file=sys.stderr, all_threads=True)
+    _dump_stacks_on_signal()
     yield_cpu(first)
     parser = build_parser(only=first if first in COMMAND_MODULES else None)
     args = parser.parse_args(words)
