@@ -52,6 +52,11 @@ NOTES = """## Found and fixed along the way
 * The soak harness gave its children the campaign's 300 s lifetime, so the 30-minute soak
   lost every process at 5 minutes (tests/reliability/soak.py: children now live as long as
   the soak).
+* `up --restart on-failure` could end the run on a child it was about to restart: the
+  localizer died while the supervisor was restarting agent-2, and the failure check right
+  after reported it (a fresh-clone CI run of tests/reliability/test_restart.py). Now, under
+  `--restart`, only a child whose restarts are used up counts as failed
+  (`Launcher.failed(restart_limit=...)`, tests/runtime/test_launcher.py).
 * There was no supervisor and no TLS: `up --restart on-failure` (shapeform/launcher.py
   `restart_failed`, at most 5 restarts per child, noted in up.log and `metrics.child_restarts`) and
   `up --tls` (shapeform/tls.py: a CA and router certificate made per run with the `openssl`

@@ -39,8 +39,11 @@ __all__ = [
     "Launcher",
     "LaunchError",
     "shapeform_argv",
+    "RESTART_LIMIT",
 ]
 
+#: Restarts per child name under ``up --restart on-failure``; the next crash ends the run.
+RESTART_LIMIT = 5
 #: How long a child's stack dump (shapeform.cli.DUMP_SIGNAL) may take before SIGKILL.
 DUMP_WAIT_S = 0.5
 
@@ -196,16 +199,20 @@ class Launcher:
                 raise LaunchError(f"{child.spec.name} printed no line matching {child.spec.ready!r} "
                                   f"within {child.spec.ready_timeout_s:.0f} s")
 
-    def failed(self) -> list[tuple[str, int]]:
-        """Children that exited with a non-zero code the launcher did not cause."""
+    def failed(self, *, restart_limit: int | None = None) -> list[tuple[str, int]]:
+        """Children that exited with a non-zero code the launcher did not cause. With
+        ``restart_limit`` only those :meth:`restart_failed` will not start again (their
+        restarts used up): one that died since its last call is restarted next time, not
+        reported (a child dying while ``restart_failed`` runs must not end the run)."""
         out = []
         for c in self.children:
             code = c.poll()
-            if code not in (None, 0) and not c.terminated_by_us and not c.replaced:
+            if code not in (None, 0) and not c.terminated_by_us and not c.replaced \
+                    and (restart_limit is None or self.restarts.get(c.spec.name, 0) >= restart_limit):
                 out.append((c.spec.name, code))
         return out
 
-    def restart_failed(self, *, limit: int = 5) -> list[str]:
+    def restart_failed(self, *, limit: int = RESTART_LIMIT) -> list[str]:
         """Start again every child in :meth:`failed` (``up --restart on-failure``), at most
         ``limit`` times per name; returns the names restarted now. A restarted agent or
         coordinator resumes from the fleet's snapshot; clients reconnect to a restarted router."""

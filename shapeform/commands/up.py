@@ -29,7 +29,14 @@ from scenario.law import law_for
 from shapeform.commands.bridge import bridge_specs
 from shapeform.commands.common import fleet_from_args
 from shapeform.commands.scenario_args import add_scenario_args, fail, scenario_from_args
-from shapeform.launcher import PHASE_ROUTER, PHASE_SERVICE, ChildSpec, Launcher, LaunchError
+from shapeform.launcher import (
+    PHASE_ROUTER,
+    PHASE_SERVICE,
+    RESTART_LIMIT,
+    ChildSpec,
+    Launcher,
+    LaunchError,
+)
 from shapeform.observer import Observer
 from shapeform.progress import Progress
 from shapeform.report import format_metrics
@@ -122,7 +129,7 @@ def _wait_run(launcher: Launcher, observer: Observer, progress: Progress, *, tim
     while not launcher.finishers_done():
         if restart:
             launcher.restart_failed()
-        failed = launcher.failed()
+        failed = launcher.failed(restart_limit=RESTART_LIMIT if restart else None)
         if failed:
             return "; ".join(f"{name} exited with code {code}" for name, code in failed)
         if progress.stop.is_set():

@@ -121,3 +121,25 @@ def test_a_child_that_ignores_sigterm_is_killed_after_the_grace_period(tmp_path:
         assert router.poll() == -sig.SIGKILL
     log = (tmp_path / "up.log").read_text()
     assert f"router (pid {router.pid}) ignored SIGTERM for 1 s; its threads' stacks follow in its log; killing it" in log
+
+
+def test_a_child_dead_but_not_yet_restarted_is_not_a_failure_under_restart(tmp_path: Path) -> None:
+    """The race CI met: the localizer died while restart_failed was restarting agent-2, and
+    the failed() right after ended the run. With a restart limit, failed() reports only
+    children whose restarts are used up."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    spec = ChildSpec("router", ("router", "--listen", endpoint), phase=PHASE_ROUTER, ready=r"^router listening on ")
+    with Launcher(tmp_path, out=(tmp_path / "o.txt").open("w"), grace_s=2.0) as launcher:
+        launcher.start_all([spec])
+        first = launcher.children[0]
+        first.signal(sig.SIGKILL)
+        first.proc.wait(timeout=10)
+        assert launcher.failed() == [("router", -sig.SIGKILL)]
+        assert launcher.failed(restart_limit=1) == []  # restart_failed will start it again
+        assert launcher.restart_failed(limit=1) == ["router"]
+        second = launcher.children[-1]
+        second.ready.wait(30)
+        second.signal(sig.SIGKILL)
+        second.proc.wait(timeout=10)
+        assert launcher.restart_failed(limit=1) == []  # its one restart is used up
+        assert launcher.failed(restart_limit=1) == [("router", -sig.SIGKILL)]
