@@ -52,6 +52,22 @@ NOTES = """## Found and fixed along the way
 * The soak harness gave its children the campaign's 300 s lifetime, so the 30-minute soak
   lost every process at 5 minutes (tests/reliability/soak.py: children now live as long as
   the soak).
+* SIGTERM could deadlock a process. In the services section's SIGTERM trials, an agent
+  now and then ignored SIGTERM for the 5 s grace period and was SIGKILLed by `up` (2 of 20
+  trials at 10:49 UTC, agent-3 both times; then 0 in 90 trials; 1 of 20 in the run of the
+  table above, agent-2). No child was left behind and the MCAP was complete each time. To see
+  where it hung, every process now writes its threads' stacks on SIGUSR1, and `up` sends it
+  before the SIGKILL (shapeform/cli.py, shapeform/launcher.py). The table's run caught it:
+  the main thread was in `StopFlag.wait` -> `threading.Event.wait`. Python had run the
+  SIGTERM handler there, between two bytecodes, while `Condition.wait` still held the
+  Event's lock (threading.py line 320, before `_release_save`). The handler's `Event.set`
+  then waited on that same lock for good. Fixed in protocols/lifecycle.py: a signal handler
+  takes no lock (`StopFlag.request` only writes attributes), and waiters sleep on the event
+  in 50 ms slices, so they see a signal's request within one slice. The localizer, bridge
+  and router, which were stopped through a bare `threading.Event`, now use `StopFlag` too.
+  tests/protocols/test_lifecycle.py holds that lock and runs the handler. It deterministically
+  blocks with the old handler and returns with the new one. The table's SIGTERM row was
+  measured before this fix.
 * `up --restart on-failure` could end the run on a child it was about to restart: the
   localizer died while the supervisor was restarting agent-2, and the failure check right
   after reported it (a fresh-clone CI run of tests/reliability/test_restart.py). Now, under
@@ -61,18 +77,6 @@ NOTES = """## Found and fixed along the way
   `restart_failed`, at most 5 restarts per child, noted in up.log and `metrics.child_restarts`) and
   `up --tls` (shapeform/tls.py: a CA and router certificate made per run with the `openssl`
   tool, no Python crypto package; the `cryptography` package was not needed) were added.
-
-## Seen and not explained
-
-* SIGTERM to `up`: in one run of the services section (2026-12-13 10:49 UTC, 20 trials) agent-3
-  ignored SIGTERM for the 5 s grace period twice and was SIGKILLed by `up` (its log ended at
-  its start line; the other children logged "stopping" within 20 ms; no child was left and the
-  MCAP was complete both times). Not seen again in 90 more trials: 30 direct `up` runs, 20 with
-  the campaign's own trial function and faulthandler armed, the 20 of the table above, and 20
-  with a second 10-agent fleet loading the machine. Since then every process dumps its
-  threads' stacks on SIGUSR1 and `up` sends it before the SIGKILL (shapeform/cli.py,
-  shapeform/launcher.py, tests/runtime/test_launcher.py), so the next occurrence says where
-  the agent was; the trial records those stacks (`hung` in docs/RELIABILITY.json).
 
 ## How the figures were taken, and their limits
 
@@ -97,11 +101,12 @@ NOTES = """## Found and fixed along the way
   priority before their imports (`shapeform/cli.py` `yield_cpu`, nice +10,
   `SHAPEFORM_SERVICE_NICE` to change it; tests/shapeform/test_cli_priority.py). The four
   localizer rows above are two A/B runs, restarts alternating between the default and
-  `SHAPEFORM_SERVICE_NICE=0`: on a quiet machine neither causes a HOLD, so the first
-  campaign's HOLDs came from the outside load, not from the restart; with a second 10-agent
-  fleet at 20 Hz sharing the machine the niced restarts caused none and the nice-0 restarts
-  3 in 1 trial. Too few to call the priority a measured fix; it is kept because a service
-  off the control path should never compete with it.
+  `SHAPEFORM_SERVICE_NICE=0`, on a quiet machine and with a second 10-agent fleet at 20 Hz
+  sharing it: no HOLD in any of the 80 trials. An earlier run of the same section (11:07 UTC)
+  gave 0 and 0 quiet, and 0 (nice 10) against 3 in 1 trial (nice 0) under load. So the first
+  campaign's HOLDs came from the outside load, not from the restart itself. That is too few
+  HOLDs to call the priority a measured fix. It is kept because a service off the control
+  path should never compete with it.
 * `up --restart on-failure` restarts a child at most 5 times; the 6th crash ends the run (the
   bridge trials are spread over `up` runs of 5 kills for that reason).
 * Bridge restarts "within 1 s": see the bridge table; the restart includes the bridge's Python

@@ -14,7 +14,6 @@ links, the tlog and the session.
 from __future__ import annotations
 
 import logging
-import threading
 import time
 from collections.abc import Callable
 from contextlib import nullcontext
@@ -28,7 +27,7 @@ from bridge.errors import BridgeConfigError
 from bridge.link import LinkSet, TlogWriter
 from bridge.runner import BridgeRunner
 from protocols.bus import BusConfig, Publisher, declare_liveliness, open_session
-from protocols.lifecycle import stop_on_signals
+from protocols.lifecycle import StopFlag, stop_on_signals
 from scenario import Scenario
 
 __all__ = ["READY_LINE", "BridgeProcessConfig", "bridge_config_for", "main"]
@@ -64,7 +63,7 @@ class BridgeProcessConfig:
     connect_retry_s: float = 10.0
     clock: Callable[[], float] = time.monotonic
     wall_ns: Callable[[], int] = time.time_ns
-    stop: threading.Event = field(default_factory=threading.Event)
+    stop: StopFlag = field(default_factory=StopFlag)
 
     def __post_init__(self) -> None:
         if not (isinstance(self.status_period_s, int | float) and 0 < self.status_period_s < 1e9):

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from bridge.config import BridgeConfig
 from bridge.core import BridgeCore, BridgeEvent, SentSetpoint, VehicleReport
 from bridge.link import LinkSet, TlogWriter
+from protocols.lifecycle import StopFlag
 
 __all__ = ["RunnerHooks", "BridgeRunner", "run_bridge"]
 
@@ -48,7 +49,7 @@ class BridgeRunner:
         self.hooks = hooks or RunnerHooks()
         self.clock = clock
 
-    def run(self, stop: threading.Event, *, duration: float | None = None) -> None:
+    def run(self, stop: threading.Event | StopFlag, *, duration: float | None = None) -> None:
         """Loop until ``stop`` is set (or ``duration`` s have passed)."""
         end = None if duration is None else self.clock() + duration
         while not stop.is_set() and (end is None or self.clock() < end):
@@ -74,7 +75,7 @@ class BridgeRunner:
             self.hooks.on_event(event)
 
 
-def run_bridge(config: BridgeConfig, *, stop: threading.Event, arm_and_fly: bool = False,
+def run_bridge(config: BridgeConfig, *, stop: threading.Event | StopFlag, arm_and_fly: bool = False,
                tlog_path: str | os.PathLike[str] | None = None,
                hooks: RunnerHooks | None = None, duration: float | None = None,
                clock: Callable[[], float] = time.monotonic,

@@ -13,7 +13,6 @@ close the open ticks, publish a last Status and close the session.
 from __future__ import annotations
 
 import logging
-import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -35,7 +34,7 @@ from protocols.bus import (
 from protocols.codec import Inbox, Stamper
 from protocols.errors import MessageError
 from protocols.keys import all_agents_wildcard, estimate_key, localizer_status_key
-from protocols.lifecycle import stop_on_signals
+from protocols.lifecycle import StopFlag, stop_on_signals
 from protocols.messages import Bearing, Estimate, Status
 from scenario import Scenario
 
@@ -69,7 +68,7 @@ class LocalizerConfig:
     connect_retry_s: float = 10.0
     clock: Callable[[], float] = time.monotonic
     wall_ns: Callable[[], int] = time.time_ns
-    stop: threading.Event = field(default_factory=threading.Event)
+    stop: StopFlag = field(default_factory=StopFlag)
 
     def __post_init__(self) -> None:
         for name in ("grace_s", "status_period_s", "poll_s"):

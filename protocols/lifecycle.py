@@ -5,7 +5,8 @@ files in their ``with`` blocks, so its liveliness token vanishes and an MCAP fil
 with its summary (an unclosed zenoh session hangs the interpreter). One copy, used by the
 agent, coordinator, localizer, bridge, router, recorder, replay and ``up``:
 
-* :class:`StopFlag` — a stop request (``threading.Event``-like) with its first reason;
+* :class:`StopFlag` — a stop request (``threading.Event``-like) with its first reason, that
+  a signal handler can set without taking a lock;
 * :func:`stop_on_signals` — SIGTERM and SIGINT set a flag within a ``with`` block;
 * :class:`Clocks` and :func:`sleep_until` — injected clocks (monotonic s for timeouts,
   wall-clock ns for headers and the realtime tick grid);
@@ -21,13 +22,13 @@ from collections.abc import Callable, Iterable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from types import FrameType
-from typing import Any, TypeVar
+from typing import Any
 
 import zenoh
 
 from protocols.bus import watch_liveliness
 
-__all__ = ["Clocks", "StopFlag", "sleep_until", "stop_on_signals", "Presence", "DEFAULT_SIGNALS"]
+__all__ = ["Clocks", "StopFlag", "sleep_until", "stop_on_signals", "Presence", "DEFAULT_SIGNALS", "SIGNAL_POLL_S"]
 
 DEFAULT_SIGNALS: tuple[signal.Signals, ...] = (signal.SIGTERM, signal.SIGINT)
 
@@ -40,26 +41,54 @@ class Clocks:
     wall_ns: Callable[[], int] = time.time_ns
 
 
+#: Longest a waiter takes to see a stop requested by a signal (:meth:`StopFlag.request`).
+SIGNAL_POLL_S = 0.05
+
+
 class StopFlag:
-    """A stop request: a threading.Event with the first reason given (safe in signal
-    handlers). ``signal`` is the stop signal, None when stopped otherwise."""
+    """A stop request with the first reason given; ``signal`` is the stop signal, None
+    when stopped otherwise.
+
+    A signal handler must take no lock: Python runs it in the main thread between two
+    bytecodes, possibly inside ``threading.Event.wait`` while that holds the Event's own
+    lock, and ``Event.set`` there deadlocks (seen: an agent that ignored SIGTERM until its
+    SIGKILL, its stack in ``Event.set`` under ``Event.wait``; docs/RELIABILITY.md). So
+    handlers call :meth:`request`, which only writes attributes; :meth:`wait` sleeps on the
+    event in slices of SIGNAL_POLL_S and sees the request within one slice. Threads call
+    :meth:`set`, which also wakes the waiters at once.
+    """
 
     def __init__(self) -> None:
         self._event = threading.Event()
+        self._requested = False  # written by signal handlers, read by waiters
         self.reason: str | None = None
         self.signal: signal.Signals | None = None
 
-    def set(self, reason: str = "stop requested") -> None:
+    def request(self, reason: str, *, signum: signal.Signals | None = None) -> None:
+        """Lock-free stop request (for signal handlers)."""
         if self.reason is None:
             self.reason = reason
+        if self.signal is None and signum is not None:
+            self.signal = signum
+        self._requested = True
+
+    def set(self, reason: str = "stop requested") -> None:
+        """Stop request from a thread (not from a signal handler: see the class)."""
+        self.request(reason)
         self._event.set()
 
     def is_set(self) -> bool:
-        return self._event.is_set()
+        return self._requested or self._event.is_set()
 
     def wait(self, timeout: float | None = None) -> bool:
         """Sleep up to ``timeout`` s (None: until set); True as soon as a stop was requested."""
-        return self._event.wait(None if timeout is None else max(0.0, timeout))
+        deadline = None if timeout is None else time.monotonic() + max(0.0, timeout)
+        while not self.is_set():
+            left = SIGNAL_POLL_S if deadline is None else min(SIGNAL_POLL_S, deadline - time.monotonic())
+            if left <= 0:
+                return False
+            self._event.wait(left)
+        return True
 
 
 def sleep_until(clocks: Clocks, stop: StopFlag, t_ns: int) -> bool:
@@ -72,18 +101,15 @@ def sleep_until(clocks: Clocks, stop: StopFlag, t_ns: int) -> bool:
             return False
 
 
-_Flag = TypeVar("_Flag", StopFlag, threading.Event)
-
-
 @contextmanager
-def stop_on_signals(stop: _Flag | None = None, *, signals: Sequence[signal.Signals] = DEFAULT_SIGNALS,
-                    second_interrupts: bool = False) -> Iterator[_Flag | StopFlag]:
-    """Within the block the ``signals`` set ``stop`` (a new StopFlag when None, yielded);
-    the previous handlers come back on exit. Off the main thread (a process run inside a
-    test) Python cannot take signals: then a no-op. With ``second_interrupts`` a second
-    signal raises KeyboardInterrupt, so a stuck shutdown can still be interrupted (the
-    recorder's file is then cut, as after a kill)."""
-    flag: Any = StopFlag() if stop is None else stop
+def stop_on_signals(stop: StopFlag | None = None, *, signals: Sequence[signal.Signals] = DEFAULT_SIGNALS,
+                    second_interrupts: bool = False) -> Iterator[StopFlag]:
+    """Within the block the ``signals`` request a stop on ``stop`` (a new StopFlag when
+    None, yielded), lock-free (:meth:`StopFlag.request`); the previous handlers come back
+    on exit. Off the main thread (a process run inside a test) Python cannot take signals:
+    then a no-op. With ``second_interrupts`` a second signal raises KeyboardInterrupt, so a
+    stuck shutdown can still be interrupted (the recorder's file is then cut, as after a kill)."""
+    flag = StopFlag() if stop is None else stop
     previous: dict[int, Any] = {}
     if threading.current_thread() is threading.main_thread():
 
@@ -91,12 +117,7 @@ def stop_on_signals(stop: _Flag | None = None, *, signals: Sequence[signal.Signa
             sig = signal.Signals(signum)
             if second_interrupts and flag.is_set():
                 raise KeyboardInterrupt(f"second stop signal ({sig.name})")
-            if isinstance(flag, StopFlag):
-                if flag.signal is None:
-                    flag.signal = sig
-                flag.set(sig.name)
-            else:
-                flag.set()
+            flag.request(sig.name, signum=sig)
 
         for signum in signals:
             previous[signum] = signal.signal(signum, on_signal)

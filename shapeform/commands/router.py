@@ -13,7 +13,6 @@ import argparse
 import json
 import os
 import sys
-import threading
 from typing import Any
 
 import zenoh
@@ -21,7 +20,7 @@ import zenoh
 from protocols.bus import ENV_VARS, BusConfig
 from protocols.errors import ProtocolError
 from protocols.keys import validate_fleet
-from protocols.lifecycle import stop_on_signals
+from protocols.lifecycle import StopFlag, stop_on_signals
 from protocols.security import acl_config
 from scenario import ScenarioError, load_scenario
 from shapeform.commands.check import add_check_arg, run_check
@@ -109,9 +108,9 @@ def _listen_endpoints(cfg: BusConfig, zcfg: zenoh.Config) -> list[str]:
     return [str(v) for v in value] if isinstance(value, list) else []
 
 
-def main(cfg: BusConfig, *, stop: threading.Event | None = None) -> int:
+def main(cfg: BusConfig, *, stop: StopFlag | None = None) -> int:
     """Run the router until ``stop`` is set (or SIGTERM/SIGINT in the main thread)."""
-    stop = stop or threading.Event()
+    stop = stop or StopFlag()
     zcfg = cfg.to_zenoh_config()
     endpoints = _listen_endpoints(cfg, zcfg)
     with stop_on_signals(stop):

@@ -1,16 +1,18 @@
-"""protocols.lifecycle: SIGTERM/SIGINT set the stop flag (a StopFlag with its reason, or a
-threading.Event); the previous handlers come back afterwards; a second signal interrupts
-only when asked; off the main thread it is a no-op. Real signals sent to this process."""
+"""protocols.lifecycle: SIGTERM/SIGINT request a stop on a StopFlag (with its reason),
+without taking a lock in the handler; the previous handlers come back afterwards; a second
+signal interrupts only when asked; off the main thread it is a no-op. Real signals sent to
+this process."""
 
 from __future__ import annotations
 
 import os
 import signal
 import threading
+import time
 
 import pytest
 
-from protocols.lifecycle import StopFlag, stop_on_signals
+from protocols.lifecycle import SIGNAL_POLL_S, StopFlag, stop_on_signals
 
 WAIT_S = 5.0
 
@@ -26,19 +28,45 @@ def test_signal_sets_the_flag_and_handlers_are_restored(signum: signal.Signals) 
     assert signal.getsignal(signum) is before
 
 
-def test_a_given_flag_or_event_is_set() -> None:
+def test_a_given_flag_is_set_with_the_first_reason() -> None:
     flag = StopFlag()
     with stop_on_signals(flag) as got:
         assert got is flag
         os.kill(os.getpid(), signal.SIGTERM)
         assert flag.wait(WAIT_S) and flag.reason == "SIGTERM"
-        os.kill(os.getpid(), signal.SIGTERM)  # a second one only keeps the first reason
-        assert flag.reason == "SIGTERM"
-    event = threading.Event()
-    with stop_on_signals(event) as got:
-        assert got is event
-        os.kill(os.getpid(), signal.SIGINT)
-        assert event.wait(WAIT_S)
+        os.kill(os.getpid(), signal.SIGINT)  # a second one only keeps the first reason
+        assert flag.reason == "SIGTERM" and flag.signal == signal.SIGTERM
+
+
+def test_a_signal_inside_event_wait_does_not_deadlock() -> None:
+    """The hang the campaign caught (docs/RELIABILITY.md): Python ran the handler in the main
+    thread inside ``Event.wait`` while that still held the Event's lock (threading.py,
+    Condition.wait before it releases the lock), and ``Event.set`` in the handler blocked on
+    that lock for good; the agent ignored SIGTERM until its SIGKILL. Deterministic here:
+    hold that lock and run the installed handler."""
+    with stop_on_signals() as stop:
+        handler = signal.getsignal(signal.SIGTERM)
+        assert callable(handler)
+        returned = threading.Event()
+
+        def inside_wait() -> None:
+            with stop._event._cond:  # what Event.wait holds at that moment
+                handler(signal.SIGTERM, None)
+            returned.set()
+
+        threading.Thread(target=inside_wait, daemon=True).start()
+        assert returned.wait(WAIT_S), "the handler blocked on the lock of the wait it interrupted"
+        assert stop.is_set() and stop.reason == "SIGTERM"
+        t0 = time.monotonic()
+        assert stop.wait(WAIT_S) and time.monotonic() - t0 < 1.0  # a waiter sees it at once
+
+
+def test_a_signal_during_a_long_wait_is_seen_within_a_poll_slice() -> None:
+    with stop_on_signals() as stop:
+        threading.Timer(0.2, os.kill, (os.getpid(), signal.SIGTERM)).start()
+        t0 = time.monotonic()
+        assert stop.wait(WAIT_S)
+        assert time.monotonic() - t0 < 0.2 + SIGNAL_POLL_S + 0.5
 
 
 def test_a_second_signal_interrupts_when_asked() -> None:
