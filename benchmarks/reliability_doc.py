@@ -67,7 +67,10 @@ NOTES = """## Found and fixed along the way
   and router, which were stopped through a bare `threading.Event`, now use `StopFlag` too.
   tests/protocols/test_lifecycle.py holds that lock and runs the handler. It deterministically
   blocks with the old handler and returns with the new one. The table's SIGTERM row was
-  measured before this fix.
+  measured before this fix. After it, 20 more trials with the campaign's trial function
+  (12:41 UTC) gave 0 SIGKILLed after the grace period, 0 children left, MCAP complete 20/20,
+  and up's exit within 1.03 s at most. As 0 of 20 was also common before the fix, the
+  evidence for the fix is the stack and the deterministic test, not this count.
 * `up --restart on-failure` could end the run on a child it was about to restart: the
   localizer died while the supervisor was restarting agent-2, and the failure check right
   after reported it (a fresh-clone CI run of tests/reliability/test_restart.py). Now, under
