@@ -83,15 +83,23 @@ class Publisher:
     """
 
     def __init__(
-        self, session: zenoh.Session, *, block: bool = True, express: bool = False
+        self,
+        session: zenoh.Session,
+        *,
+        block: bool = True,
+        express: bool = False,
+        local: Callable[[str, Message, bytes], None] | None = None,
     ) -> None:
         self._session = session
         self._congestion = zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP
         self._express = express
+        self._local = local
         self._publishers: dict[str, zenoh.Publisher] = {}
 
     def put(self, key: str, msg: Message) -> None:
-        """Encode (validated, see ``codec.encode``) and publish ``msg`` on ``key``."""
+        """Encode (validated, see ``codec.encode``) and publish ``msg`` on ``key``; with
+        ``local``, then also ``local(key, msg, payload)`` on this thread (hosted runs hand
+        each other their messages in-process: ``protocols.runtime.SharedReceive``)."""
         payload = encode(msg)
         publisher = self._publishers.get(key)
         if publisher is None:
@@ -101,6 +109,8 @@ class Publisher:
             )
             self._publishers[key] = publisher
         publisher.put(payload)
+        if self._local is not None:
+            self._local(key, msg, payload)
 
     def close(self) -> None:
         for publisher in self._publishers.values():

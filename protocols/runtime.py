@@ -37,7 +37,7 @@ from shapeform.protocols.bus import Publisher, Received, Receiver, declare_livel
 from shapeform.protocols.codec import Inbox, Stamper
 from shapeform.protocols.config import BusConfig
 from shapeform.protocols.lifecycle import SIGNAL_POLL_S, Clocks, StopFlag, stop_on_signals
-from shapeform.protocols.messages import Status
+from shapeform.protocols.messages import Message, Status
 from shapeform.protocols.vocabulary import clip_text
 
 from shapeform.errors import ShapeformError
@@ -108,7 +108,12 @@ class SharedReceive:
     Each key expression decodes with its own :class:`Inbox` (as a run's own subscriptions
     would: two overlapping expressions never see one sample as a replay of the other); a
     run's Status reports these counts with its own (:meth:`BusProcess.rejected`). A
-    handler's exception is counted "handler-error" and the others still get the sample."""
+    handler's exception is counted "handler-error" and the others still get the sample.
+
+    What a hosted run publishes reaches the other hosted runs in-process
+    (:meth:`deliver_local`, called by the run's Publisher on its own thread: the message
+    object itself, no encode-decode, no zenoh loopback and no thread wake-up); the shared
+    subscribers take REMOTE samples only, so nothing arrives twice."""
 
     def __init__(
         self,
@@ -123,6 +128,9 @@ class SharedReceive:
         self._lock = threading.Lock()
         self._fans: dict[str, _Fan] = {}
         self._inboxes: list[Inbox] = []  # every one made, also of fans since undeclared
+        #: deliver_local's routes: the fans whose key expression matches a published key
+        self._local_routes: dict[str, tuple[_Fan, ...]] = {}
+        self._local_delivered = 0
 
     def subscribe(self, key_expr: str, handler: Callable[[Received], None]) -> _Undeclarable:
         """Add ``handler`` on ``key_expr`` (declaring the subscriber for the first one)."""
@@ -133,9 +141,33 @@ class SharedReceive:
                 self._inboxes.append(inbox)
                 fan = self._fans[key_expr] = _Fan(inbox)
                 receiver = Receiver(inbox, fan.dispatch, clock_ns=self._clock_ns)
-                fan.subscriber = self.session.declare_subscriber(key_expr, receiver)
+                fan.subscriber = self.session.declare_subscriber(
+                    key_expr, receiver, allowed_origin=zenoh.Locality.REMOTE
+                )
+                self._local_routes = {}
             fan.handlers = (*fan.handlers, handler)  # a new tuple: dispatch reads it unlocked
         return _Handle(self, key_expr, handler)
+
+    def deliver_local(self, key: str, msg: Message, payload: bytes) -> None:
+        """A hosted run published ``msg`` (``payload``) on ``key``: hand it to every hosted
+        handler whose key expression matches, on this thread (see the class)."""
+        fans = self._local_routes.get(key)
+        if fans is None:
+            with self._lock:
+                published = zenoh.KeyExpr(key)
+                fans = tuple(
+                    fan
+                    for expr, fan in self._fans.items()
+                    if zenoh.KeyExpr(expr).intersects(published)
+                )
+                self._local_routes[key] = fans
+        if not fans:
+            return
+        item = Received(key, msg, payload, int(self._clock_ns()))
+        for fan in fans:
+            fan.dispatch(item)
+        with self._lock:
+            self._local_delivered += 1
 
     def _remove(self, key_expr: str, handler: Callable[[Received], None]) -> None:
         with self._lock:
@@ -146,6 +178,7 @@ class SharedReceive:
             if left:
                 return
             del self._fans[key_expr]
+            self._local_routes = {}
         if fan.subscriber is not None:
             fan.subscriber.undeclare()
 
@@ -162,7 +195,7 @@ class SharedReceive:
     @property
     def accepted(self) -> int:
         with self._lock:
-            return sum(inbox.accepted for inbox in self._inboxes)
+            return sum(inbox.accepted for inbox in self._inboxes) + self._local_delivered
 
 
 class _Fan:
@@ -228,14 +261,16 @@ class BusProcess:
         self.cond = threading.Condition()
         self.inbox = Inbox(self.fleet, sc.hash, n_agents=sc.n, clock=clocks.monotonic)
         self.stamper = Stamper(sender, sc.hash, clock_ns=clocks.wall_ns)
-        self.pub = Publisher(session, express=express)
+        #: hosted by serve_many: subscriptions share the process's receive path, and what
+        #: this run publishes reaches the other hosted runs in-process
+        self.shared: SharedReceive | None = _shared_receive.get(id(session))
+        local = None if self.shared is None else self.shared.deliver_local
+        self.pub = Publisher(session, express=express, local=local)
         self.tick = 0
         self.hold_reason: str | None = None
         self._last_status = -math.inf
         self._declared: list[_Undeclarable] = []
         self._token: zenoh.LivelinessToken | None = None
-        #: hosted by serve_many: subscriptions share the process's receive path
-        self.shared: SharedReceive | None = _shared_receive.get(id(session))
 
     # -- wiring --------------------------------------------------------------------------
     def subscribe(self, key_expr: str, handler: Callable[[Received], None] | Receiver) -> None:

@@ -21,7 +21,7 @@ from shapeform.protocols.messages import State
 from shapeform.protocols.runtime import Build, BusProcess, serve_many
 
 from shapeform.errors import UsageError
-from tests.helpers import wait_until
+from tests.helpers import free_port, wait_until
 
 WAIT_S = 20.0
 
@@ -204,3 +204,62 @@ def test_a_run_on_its_own_session_subscribes_as_before() -> None:
             assert run.shared is None
             run.subscribe(state_key(config.fleet, 2), lambda _rx: None)
             assert run.rejected() == {} and run.accepted == 0
+
+
+def test_hosted_runs_hand_each_other_their_messages_in_process_and_still_hear_the_rest() -> None:
+    """What a hosted run publishes reaches the other hosted runs as the very message object,
+    on the publisher's thread and exactly once (the shared subscriber takes REMOTE samples
+    only: zenoh's own loopback would deliver it a second time); a State from another
+    session still arrives through the shared subscriber, decoded, exactly once."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    config = _Config(bus=BusConfig(mode="peer", listen=(endpoint,)))
+    key = state_key(config.fleet, 1)
+    got: list[tuple[State, str]] = []
+    sent: list[State] = []
+    subscribed = threading.Barrier(2, timeout=WAIT_S)
+    local_seen = threading.Event()
+
+    def handler(rx: Received) -> None:
+        assert isinstance(rx.msg, State)
+        got.append((rx.msg, threading.current_thread().name))
+
+    def listen(run: _Stand) -> int:
+        run.subscribe(key, handler)
+        subscribed.wait()
+        local_seen.wait(WAIT_S)
+        with open_session(BusConfig(mode="peer", connect=(endpoint,))) as other:
+            remote = _Stand(config, other, "agent-1", lambda _r: 0)
+            with remote:
+                assert remote.shared is None  # its own session: nothing hosted
+                # until the remote session's route to the listener settles: publish, poll
+                wait_until(
+                    lambda: (
+                        remote.pub.put(key, _state(remote, 100)) is None
+                        and any(m.tick == 100 for m, _ in got)
+                    ),
+                    timeout=WAIT_S,
+                    what="a State from another session",
+                )
+        return 0
+
+    def publish(run: _Stand) -> int:
+        subscribed.wait()
+        for tick in range(3):
+            sent.append(_state(run, tick))
+            run.pub.put(key, sent[-1])
+        wait_until(lambda: len(got) >= 3, timeout=WAIT_S, what="the local deliveries")
+        local_seen.set()
+        return 0
+
+    made: list[_Stand] = []
+    plan = {"agent-1": publish, "agent-2": listen}
+    assert serve_many(config, _builds(config, plan, made)) == 0
+    local = [(m, t) for m, t in got if m.tick < 3]
+    assert [m for m, _ in local] == sent and all(
+        a is b for (a, _), b in zip(local, sent, strict=True)
+    )
+    assert {t for _, t in local} == {"agent-1"}  # on the publisher's own thread
+    remote_got = [m for m, _ in got if m.tick == 100]
+    assert remote_got and all(m not in sent for m in remote_got)  # decoded copies
+    assert len({m.seq for m in remote_got}) == len(remote_got)  # each once
+    assert len(got) == 3 + len(remote_got)  # no local message came a second time
