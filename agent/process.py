@@ -23,7 +23,7 @@ from shapeform.protocols.config import BusConfig
 from shapeform.protocols.keys import agent_sender
 from shapeform.protocols.lifecycle import Clocks, StopFlag
 from shapeform.protocols.runtime import TICK_ZENOH_RUNTIME, Build, serve, serve_many
-from shapeform.protocols.ticking import realtime_together, timing_problem
+from shapeform.protocols.ticking import lockstep_together, realtime_together, timing_problem
 from shapeform.protocols.vocabulary import TickMode
 from shapeform.scenario import Scenario
 
@@ -96,9 +96,9 @@ def main(config: AgentConfig) -> int:
 def main_hosted(config: AgentConfig, agents: Sequence[int]) -> int:
     """Run the agents ``agents`` in this one process (issue 20): one Zenoh session for all,
     each agent ``dataclasses.replace(config, agent=i)`` (the same scenario, bus, clocks and
-    StopFlag) with its own run (:func:`protocols.runtime.serve_many`): realtime with a
-    coordinator all on one thread (:func:`protocols.ticking.realtime_together`), else each
-    on its own thread.
+    StopFlag) with its own run (:func:`protocols.runtime.serve_many`): with a coordinator
+    all on one thread (:func:`protocols.ticking.realtime_together` or
+    :func:`~protocols.ticking.lockstep_together`), in consensus mode each on its own.
     0 only if every agent ended cleanly, else the worst code; one id is :func:`main`."""
     ids = list(agents)
     if not ids or len(set(ids)) != len(ids):
@@ -107,8 +107,10 @@ def main_hosted(config: AgentConfig, agents: Sequence[int]) -> int:
     if len(configs) == 1:
         return main(configs[0])
     builds = [(agent_sender(c.agent), _build(c)) for c in configs]
-    # realtime with a coordinator: the hosted agents tick on one thread (one wake-up per
-    # tick for the process); lockstep and consensus keep one thread per agent
+    # with a coordinator the hosted agents tick on one thread (one wake-up per tick for the
+    # process); consensus keeps one thread per agent
     coordinated = config.scenario.control.coordination != "consensus"
-    together = realtime_together if config.tick_mode == "realtime" and coordinated else None
+    together = None
+    if coordinated:
+        together = realtime_together if config.tick_mode == "realtime" else lockstep_together
     return serve_many(config, builds, zenoh_runtime=TICK_ZENOH_RUNTIME, together=together)

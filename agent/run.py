@@ -258,21 +258,18 @@ class AgentRun(AgentBase[Inputs]):
         """The coordinator and the neighbours."""
         return ["coordinator", *(agent_sender(j) for j in self.core.neighbours)]
 
-    def lockstep(self) -> int | None:
-        """Tick k ends when Command(k) is out; the run equals the in-process Euler run."""
-        tick = self.resume_from(self.snapshot())
-        while not self.stop.is_set():
-            self.tick = tick
-            self.publish_state(tick)
-            if tick >= self.ticks:
-                return tick
-            inputs = self.await_lockstep(tick)
-            if inputs is None:
-                return None
-            self.step(tick, inputs)
-            self.maybe_status()
-            tick += 1
-        return None
+    # lockstep (TickProcess.lockstep's loop): tick k ends when Command(k) is out; the run
+    # equals the in-process Euler run
+    def lockstep_begin(self) -> int:
+        return self.resume_from(self.snapshot())
+
+    def lockstep_publish(self, tick: int) -> bool:
+        self.publish_state(tick)
+        return tick >= self.ticks
+
+    def lockstep_step(self, tick: int, found: Inputs) -> None:
+        self.step(tick, found)
+        self.maybe_status()
 
     def lockstep_ready(self, tick: int) -> Inputs | None:
         return self.core.lockstep_inputs(tick)

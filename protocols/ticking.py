@@ -12,7 +12,7 @@ a lost message cannot deadlock the run, HOLD after ``[bus] stale_s``), the realt
 from __future__ import annotations
 
 import threading
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any, Generic, Protocol, TypeVar
 
 import zenoh
@@ -21,7 +21,14 @@ from shapeform.protocols.lifecycle import Presence, sleep_until
 from shapeform.protocols.runtime import BusProcess, ProcessConfig, ScenarioLike, run_threads
 from shapeform.protocols.vocabulary import TICK_MODES, TickMode, quoted_choices
 
-__all__ = ["TickProcess", "TickConfig", "realtime_together", "tick_ns", "timing_problem"]
+__all__ = [
+    "TickProcess",
+    "TickConfig",
+    "lockstep_together",
+    "realtime_together",
+    "tick_ns",
+    "timing_problem",
+]
 
 T = TypeVar("T")
 #: Longest single wait of a tick loop, s: stop requests and re-publishing stay prompt.
@@ -108,7 +115,32 @@ class TickProcess(BusProcess, Generic[T]):
         return None
 
     def lockstep(self) -> int | None:
-        """The lockstep loop: the last tick, or None on a stop (uses :meth:`await_lockstep`)."""
+        """The lockstep loop: the last tick, or None on a stop. This one: from
+        :meth:`lockstep_begin`, each tick :meth:`lockstep_publish`, :meth:`await_lockstep`,
+        :meth:`lockstep_step` (a run with another shape overrides it)."""
+        tick = self.lockstep_begin()
+        while not self.stop.is_set():
+            self.tick = tick
+            if self.lockstep_publish(tick):
+                return tick
+            found = self.await_lockstep(tick)
+            if found is None:
+                return None
+            self.lockstep_step(tick, found)
+            tick += 1
+        return None
+
+    def lockstep_begin(self) -> int:
+        """Before the first lockstep tick: the tick to start (or resume) at."""
+        raise NotImplementedError
+
+    def lockstep_publish(self, tick: int) -> bool:
+        """Lockstep tick ``tick`` starts: what goes out first (an agent's State); True when
+        ``tick`` is the last (the run ends there, nothing to wait for)."""
+        raise NotImplementedError
+
+    def lockstep_step(self, tick: int, found: T) -> None:
+        """Tick ``tick``'s inputs are in (``found``, from :meth:`lockstep_ready`): its work."""
         raise NotImplementedError
 
     def lockstep_ready(self, tick: int) -> T | None:
@@ -268,6 +300,76 @@ def _realtime_ticks(runs: Sequence[TickProcess[Any]]) -> int | None:
     return None if stop.is_set() else lead.ticks
 
 
+class _Waiting:
+    """One hosted run's lockstep wait in :func:`_lockstep_ticks`: its tick and timers."""
+
+    __slots__ = ("run", "tick", "started", "last_pub")
+
+    def __init__(self, run: TickProcess[Any], tick: int, now: float) -> None:
+        self.run, self.tick, self.started, self.last_pub = run, tick, now, now
+
+
+def _lockstep_ticks(runs: Sequence[TickProcess[Any]]) -> int | None:
+    """The lockstep of ``runs`` (a process's hosted runs on one scenario, StopFlag and
+    clocks) on this thread: the last tick, or None on a stop. Each run as
+    :meth:`TickProcess.lockstep` (begin, then publish, wait, step per tick), every run at
+    its own tick (a restart may resume them one tick apart); the thread sleeps on the
+    cond of the run with the lowest tick (the others, at the same Gains or later, are ready
+    no sooner), steps every run found ready, and keeps each waiting run's re-publishing
+    and HOLD as :meth:`TickProcess.await_lockstep` does: no hosted run's lost message can
+    deadlock the fleet."""
+    lead = runs[0]
+    stop, mono = lead.stop, lead.clocks.monotonic
+    starts = [run.lockstep_begin() for run in runs]
+    waiting: list[_Waiting] = []
+    for run, tick in zip(runs, starts, strict=True):
+        run.tick = tick
+        if not run.lockstep_publish(tick):
+            waiting.append(_Waiting(run, tick, mono()))
+    while waiting and not stop.is_set():
+        first = min(waiting, key=lambda w: w.tick)
+        run, now = first.run, mono()
+        left = min(w.run.republish_s - (now - w.last_pub) for w in waiting)
+        with run.cond:
+            if run.lockstep_ready(first.tick) is None:
+                run.awaiting = first.tick
+                run.cond.wait(max(0.0, min(left, _WAIT_SLICE_S)))
+                run.awaiting = None
+        for w in list(waiting):
+            with w.run.cond:
+                found = w.run.lockstep_ready(w.tick)
+            if found is not None:
+                w.run.lockstep_step(w.tick, found)
+                w.tick += 1
+                w.run.tick = w.tick
+                w.started = w.last_pub = mono()
+                if w.run.lockstep_publish(w.tick):
+                    waiting.remove(w)
+                continue
+            now = mono()
+            if now - w.started >= w.run.stale_s:
+                w.run.lockstep_stale(w.tick)
+            if now - w.last_pub >= w.run.republish_s:
+                w.run.lockstep_republish(w.tick)
+                w.last_pub = now
+            w.run.maybe_status()
+    return None if stop.is_set() else lead.ticks
+
+
+def lockstep_together(runs: Sequence[BusProcess]) -> int:
+    """Lockstep runs hosted by one process (:func:`protocols.runtime.serve_many`'s
+    ``together``; issue 20) on ONE thread: as :func:`realtime_together`, the ticks in
+    :func:`_lockstep_ticks` (one thread's wake-up when the Gains complete a tick, instead of
+    one per run). Runs whose lockstep has another shape (:meth:`TickProcess.lockstep`
+    overridden) are refused."""
+    ticking = [r for r in runs if isinstance(r, TickProcess) and r.mode == "lockstep"]
+    if len(ticking) != len(runs) or not ticking:
+        raise ProtocolError("lockstep_together runs lockstep TickProcesses only")
+    if any(type(r).lockstep is not TickProcess.lockstep for r in ticking):
+        raise ProtocolError("lockstep_together runs the TickProcess lockstep shape only")
+    return _together(ticking, _lockstep_ticks)
+
+
 def realtime_together(runs: Sequence[BusProcess]) -> int:
     """Realtime runs hosted by one process (:func:`protocols.runtime.serve_many`'s
     ``together``; issue 20) on ONE thread: each run's lifecycle as :meth:`TickProcess.run`
@@ -278,6 +380,15 @@ def realtime_together(runs: Sequence[BusProcess]) -> int:
     ticking = [r for r in runs if isinstance(r, TickProcess) and r.mode == "realtime"]
     if len(ticking) != len(runs) or not ticking:
         raise ProtocolError("realtime_together runs realtime TickProcesses only")
+    return _together(ticking, _realtime_ticks)
+
+
+def _together(
+    ticking: Sequence[TickProcess[Any]],
+    loop: Callable[[Sequence[TickProcess[Any]]], int | None],
+) -> int:
+    """Hosted runs' lifecycles with their ticks in ``loop`` on this thread (see
+    :func:`realtime_together`)."""
     stop = ticking[0].stop
     codes = {id(r): 0 for r in ticking}
     for run in ticking:
@@ -292,7 +403,7 @@ def realtime_together(runs: Sequence[BusProcess]) -> int:
             codes[id(run)] = 1
         else:
             live.append(run)
-    end = _realtime_ticks(live) if live and not stop.is_set() else None
+    end = loop(live) if live and not stop.is_set() else None
     if end is None:
         for run in ticking:
             if codes[id(run)] == 0:

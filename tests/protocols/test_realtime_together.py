@@ -8,50 +8,18 @@ from __future__ import annotations
 
 import threading
 import time
-from dataclasses import dataclass, field
 
 import zenoh
-from shapeform.protocols.config import BusConfig
-from shapeform.protocols.lifecycle import Clocks, StopFlag
 from shapeform.protocols.runtime import Build, serve_many
 from shapeform.protocols.ticking import TickProcess, realtime_together
-from shapeform.protocols.vocabulary import TickMode
+
+from tests.protocols.tick_stand import StandConfig, StandScenario
 
 TICKS = 20
 
 
-@dataclass(frozen=True)
-class _Control:
-    dt: float = 0.01
-
-
-@dataclass(frozen=True)
-class _BusTable:
-    stale_s: float = 5.0
-    stale_ticks: int = 5
-
-
-@dataclass(frozen=True)
-class _Scenario:
-    hash: str = "0123456789abcdef"
-    n: int = 3
-    ticks: int = TICKS
-    control: _Control = field(default_factory=_Control)
-    bus: _BusTable = field(default_factory=_BusTable)
-
-
-@dataclass(frozen=True)
-class _Config:
-    scenario: _Scenario = field(default_factory=_Scenario)
-    bus: BusConfig = field(default_factory=lambda: BusConfig(mode="peer"))
-    fleet: str = "together"
-    clocks: Clocks = field(default_factory=Clocks)
-    stop: StopFlag = field(default_factory=StopFlag)
-    status_period_s: float = 1.0
-    connect_retry_s: float = 0.0
-    republish_s: float = 0.1
-    deadline_fraction: float = 0.4
-    tick_mode: TickMode = "realtime"
+def _config() -> StandConfig:
+    return StandConfig(scenario=StandScenario(ticks=TICKS))
 
 
 Event = tuple[str, str, int, int]  # (hook, sender, tick, thread id)
@@ -62,7 +30,7 @@ class _Ticker(TickProcess[None]):
 
     def __init__(
         self,
-        config: _Config,
+        config: StandConfig,
         session: zenoh.Session,
         name: str,
         *,
@@ -102,7 +70,7 @@ class _Ticker(TickProcess[None]):
 
 
 def _builds(
-    config: _Config, names: dict[str, str | None], events: list[Event]
+    config: StandConfig, names: dict[str, str | None], events: list[Event]
 ) -> list[tuple[str, Build]]:
     epoch = time.time_ns() + 200_000_000  # tick 0 in 0.2 s
 
@@ -117,7 +85,7 @@ def _builds(
 
 
 def test_hosted_realtime_runs_tick_on_one_thread_publishing_before_waiting() -> None:
-    config = _Config()
+    config = _config()
     events: list[Event] = []
     names = {"agent-1": None, "agent-2": "no vehicle", "agent-3": None}
     assert serve_many(config, _builds(config, names, events), together=realtime_together) == 1
@@ -145,7 +113,7 @@ def test_hosted_realtime_runs_tick_on_one_thread_publishing_before_waiting() -> 
 
 
 def test_a_stop_before_the_first_tick_stops_every_hosted_run() -> None:
-    config = _Config()
+    config = _config()
     events: list[Event] = []
     config.stop.set("test")
     names: dict[str, str | None] = {"agent-1": None, "agent-2": None}
