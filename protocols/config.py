@@ -57,13 +57,17 @@ class BusConfig:
 
     With ``config_file`` the JSON5 file is the base and only the fields set here override
     it (``mode`` always does). Without it: clients connect to ``DEFAULT_ENDPOINT`` and a
-    router listens there unless told otherwise; multicast scouting is off.
+    router listens there unless told otherwise; multicast scouting is off, and so is
+    Zenoh's shared memory (its pool, mapped by every process once a payload passes Zenoh's
+    size threshold, the Gains from about 25 agents on, added 20 MB to each agent's RSS and
+    saved no CPU: docs/PERFORMANCE.md, issue 20).
     """
 
     mode: Literal["router", "client", "peer"] = "client"
     listen: Sequence[str] = ()
     connect: Sequence[str] = ()
     multicast: bool | None = None  # None: off, or whatever config_file says
+    shared_memory: bool | None = None  # None: off, or whatever config_file says
     user: str | None = None
     password: str | None = field(default=None, repr=False)
     credentials_file: str | None = None  # router: usrpwd dictionary (user:password lines)
@@ -157,6 +161,8 @@ class BusConfig:
             out.append(("connect/endpoints", list(self.effective_connect())))
         if self.multicast is not None or not self.config_file:
             out.append(("scouting/multicast/enabled", bool(self.multicast)))
+        if self.shared_memory is not None or not self.config_file:
+            out.append(("transport/shared_memory/enabled", bool(self.shared_memory)))
         if self.user is not None:
             out.append(("transport/auth/usrpwd/user", self.user))
             out.append(("transport/auth/usrpwd/password", self.password))

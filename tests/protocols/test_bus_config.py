@@ -40,6 +40,21 @@ def test_client_defaults() -> None:
     assert zget(z, "mode") == "client"
     assert zget(z, "connect/endpoints") == [DEFAULT_ENDPOINT]
     assert zget(z, "scouting/multicast/enabled") is False
+    assert zget(z, "transport/shared_memory/enabled") is False  # issue 20: 20 MB per process
+
+
+def test_shared_memory_is_off_unless_asked_for_or_a_config_file_says(tmp_path: Path) -> None:
+    """Zenoh's shared memory is off by default (its pool added 20 MB to each agent's RSS
+    once the Gains passed Zenoh's size threshold, for no CPU saved); ``shared_memory=True``
+    turns it on; a config file's own setting stands unless the field is set."""
+    assert zget(BusConfig(shared_memory=True).to_zenoh_config(), "transport/shared_memory/enabled")
+    path = tmp_path / "zenoh.json5"
+    path.write_text("{ transport: { shared_memory: { enabled: true } } }\n")
+    assert zget(
+        BusConfig(config_file=str(path)).to_zenoh_config(), "transport/shared_memory/enabled"
+    )
+    off = BusConfig(config_file=str(path), shared_memory=False).to_zenoh_config()
+    assert zget(off, "transport/shared_memory/enabled") is False
 
 
 def test_router_defaults_and_auth() -> None:
