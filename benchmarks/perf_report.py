@@ -30,8 +30,11 @@ GOALS = {  # issue 20's goals where it set them (lockstep, latency, 20 Hz, floor
     "w_eval": "sparse <= 2 ms at n = 1000, >= 20x faster than dense",
     "lockstep_4": ">= 1000 ticks/s",
     "lockstep_20": ">= 200 ticks/s",
+    "lockstep_hosted_4": ">= 1000 ticks/s",
+    "lockstep_hosted_20": ">= 200 ticks/s",
     "floor": f"agent <= {FLOOR_RATIO}x its floor",
     "latency": "p99 <= 5 ms",
+    "latency_hosted": "p99 <= 5 ms",
     "realtime20": "n >= 50",
     "realtime20_1pct": "reported (n >= 50 wanted)",
     "realtime20_consensus": "reported (issue 17: beside the coordinator's)",
@@ -83,6 +86,18 @@ def verdicts(r: dict[str, Any]) -> dict[str, dict[str, Any]]:
                 "ratio": _ratio(lock[n], euler.get(n)),
                 "ratio_name": "lockstep / Euler",
             }
+    hosted = r.get("lockstep_hosted_ticks_per_s") or {}
+    for n, goal in (("4", 1000.0), ("20", 200.0)):
+        if n in hosted:
+            out[f"lockstep_hosted_{n}"] = {
+                "figure": f"lockstep ticks/s, n = {n}, all agents in one process",
+                "measured": hosted[n],
+                "met": hosted[n] >= goal,
+                "baseline": lock.get(n),
+                "baseline_name": "one process per agent, same run",
+                "ratio": _ratio(hosted[n], lock.get(n)),
+                "ratio_name": "one process / one per agent",
+            }
     for n, row in (d.get("floor") or {}).items():
         c = row["cpu_ms_per_tick"]
         out[f"floor_{n}"] = {
@@ -106,6 +121,19 @@ def verdicts(r: dict[str, Any]) -> dict[str, dict[str, Any]]:
             "baseline_name": "Zenoh put -> callback p99 via the router (ms)",
             "ratio": _ratio(lat["p99"], rt and rt["p99"]),
             "ratio_name": "latency / round trip",
+        }
+    lat_h = r.get("realtime_latency_hosted_ms")
+    if lat_h:
+        k = (d.get("latency_hosted") or {}).get("agents_per_process", "?")
+        out["latency_hosted"] = {
+            "figure": f"realtime State -> Command p99, n = 10 at 50 Hz, {k} agents per process "
+            "(ms)",
+            "measured": lat_h["p99"],
+            "met": lat_h["p99"] <= 5.0,
+            "baseline": lat and lat["p99"],
+            "baseline_name": "one process per agent, same run (ms)",
+            "ratio": _ratio(lat_h["p99"], lat and lat["p99"]),
+            "ratio_name": "hosted / one per agent",
         }
     if r.get("realtime_max_agents_20hz") is not None:
         out["realtime20"] = {
@@ -234,7 +262,10 @@ def _load(d: dict[str, Any], key: str) -> str:
         "w_eval": ("w_eval", lambda x: x["load1"]),
         "lockstep_4": ("lockstep", lambda x: x["4"]["load1"]),
         "lockstep_20": ("lockstep", lambda x: x["20"]["load1"]),
+        "lockstep_hosted_4": ("lockstep_hosted", lambda x: x["4"]["load1"]),
+        "lockstep_hosted_20": ("lockstep_hosted", lambda x: x["20"]["load1"]),
         "latency": ("latency", lambda x: x["load1"]),
+        "latency_hosted": ("latency_hosted", lambda x: x["load1"]),
         "realtime20": ("realtime20", lambda _x: [r["load1"] for r in rt]),
         "realtime20_1pct": ("realtime20", lambda _x: [r["load1"] for r in rt]),
         "realtime20_consensus": ("realtime20_consensus", lambda x: [r["load1"] for r in x["runs"]]),
@@ -266,6 +297,12 @@ def _f(x: Any, digits: int = 3) -> str:
     if isinstance(x, float):
         return f"{x:.{digits}g}" if abs(x) < 1e4 else f"{x:,.0f}"
     return str(x)
+
+
+def _stretch(run: dict[str, Any], name: str) -> str:
+    """ "p50 / p99" of one stretch of a latency run's tick (``runtime.LatencyRecorder``)."""
+    x = (run.get("chain_ms") or {}).get(name)
+    return "-" if not x else f"{_f(x['p50'])} / {_f(x['p99'])}"
 
 
 def table(r: dict[str, Any]) -> str:
@@ -313,25 +350,38 @@ def _md_scaling(r: dict[str, Any]) -> list[str]:
             f"{_f(w['dense_over_sparse'])} | {w['max_rel_diff']:.1e} |"
             for w in d["w_eval"]["rows"]
         ]
-    if "lockstep" in d:
+    for section, where in (("lockstep", "one process per agent"), ("lockstep_hosted", "")):
+        if section not in d:
+            continue
         eu = (d.get("euler") or {}).get("steps_per_s", {})
+        title = where or "all agents in one process (`agent --id 1-n`)"
         out += [
             "",
-            "### Lockstep ticks per second (median of runs) vs the in-process Euler step rate",
+            f"### Lockstep ticks per second, {title}, vs the in-process Euler step rate",
             "",
-            "| n agents | lockstep ticks/s | runs | Euler steps/s | lockstep / Euler | load |",
-            "|---|---|---|---|---|---|",
+            "CPU per tick: every process of the run (agents, coordinator, router), psutil, "
+            "between the same two Gains as the rate; the CPU ceiling is the tick rate that CPU "
+            f"allows on {r.get('meta', {}).get('cpus', '?')} cores (a run near it is CPU-bound).",
+            "",
+            "| n agents | lockstep ticks/s | runs | Euler steps/s | lockstep / Euler "
+            "| CPU ms / tick | agents | coordinator | router | CPU ceiling ticks/s | load |",
+            "|---|---|---|---|---|---|---|---|---|---|---|",
         ]
-        for n, v in d["lockstep"].items():
+        for n, v in d[section].items():
             if "error" in v:
-                out.append(f"| {n} | - | {v['error']} | {_f(eu.get(n))} | - | {v['load1'][0]} |")
+                out.append(
+                    f"| {n} | - | {v['error']} | {_f(eu.get(n))} | - | - | - | - | - | - "
+                    f"| {v['load1'][0]} |"
+                )
                 continue
             out.append(
                 f"| {n} | {_f(v['median'])} | {', '.join(_f(x) for x in v['runs'])} | "
-                f"{_f(eu.get(n))} | "
-                f"{_f(_ratio(v['median'], eu.get(n)))} | {', '.join(map(str, v['load1']))} |"
+                f"{_f(eu.get(n))} | {_f(_ratio(v['median'], eu.get(n)))} | "
+                f"{_f(v.get('cpu_ms_per_tick'))} | {_f(v.get('cpu_ms_agents'))} | "
+                f"{_f(v.get('cpu_ms_coordinator'))} | {_f(v.get('cpu_ms_router'))} | "
+                f"{_f(v.get('cpu_ceiling_ticks_per_s'))} | {', '.join(map(str, v['load1']))} |"
             )
-        if "E1" in eu:
+        if "E1" in eu and section == "lockstep":
             out.append(f"\nEuler on paper E1 (n = 4): {_f(eu['E1'])} steps/s.")
     if "floor" in d:
         out += [
@@ -356,22 +406,33 @@ def _md_scaling(r: dict[str, Any]) -> list[str]:
                 f"{_f(c['coordinator_floor'])} | {_f(x['coordinator_over_floor'])} | "
                 f"{', '.join(map(str, x['load1']))} |"
             )
-    if "latency" in d:
-        lat, rt = d["latency"], d.get("roundtrip", {})
+    for section in ("latency", "latency_hosted"):
+        if section not in d:
+            continue
+        lat, rt = d[section], d.get("roundtrip", {})
+        k = lat.get("agents_per_process", 1)
+        where = "one process per agent" if k == 1 else f"{k} agents per process"
         out += [
             "",
-            "### Realtime latency, n = 10 at 50 Hz",
+            f"### Realtime latency, n = 10 at 50 Hz, {where}",
             "",
-            "| run | samples | p50 ms | p99 ms | max ms | load |",
-            "|---|---|---|---|---|---|",
+            "Where a tick's time goes, from the senders' own stamps (p50 / p99 over the "
+            "ticks with all 10 States, the Gains and all 10 Commands seen): the first State "
+            "to the last (every agent publishing), the last State to the Gains (the "
+            "coordinator), the Gains to the last Command (the agents' steps).",
+            "",
+            "| run | samples | p50 ms | p99 ms | max ms | States spread | last State -> Gains "
+            "| Gains -> last Command | load |",
+            "|---|---|---|---|---|---|---|---|---|",
         ]
         out += [
             f"| {i + 1} | {x['samples']} | {_f(x['p50_ms'])} | {_f(x['p99_ms'])} | "
-            f"{_f(x['max_ms'])} | "
+            f"{_f(x['max_ms'])} | {_stretch(x, 'states_spread')} | "
+            f"{_stretch(x, 'last_state_to_gains')} | {_stretch(x, 'gains_to_last_command')} | "
             f"{lat['load1'][i]} |"
             for i, x in enumerate(lat["runs"])
         ]
-        if rt:
+        if rt and section == "latency":
             out.append(
                 f"\nBaseline, Zenoh put -> callback between two sessions via the router: p50 "
                 f"{_f(rt['p50'])} ms, p99 {_f(rt['p99'])} ms ({rt['samples']} samples, load "

@@ -48,9 +48,11 @@ class Plan:
     lockstep_sizes: tuple[int, ...] = (4, 10, 20, 50)
     lockstep_ticks: int = 1000
     lockstep_repeats: int = 3
+    lockstep_hosted_sizes: tuple[int, ...] = (4, 20)  # every agent in one process
     euler_steps: int = 1000
     latency_seconds: float = 10.0
     latency_repeats: int = 3
+    latency_hosted: int = 10  # agents per process in the hosted latency run (all of them)
     rt_sizes: tuple[int, ...] = (10, 20, 30, 50)
     rt_seconds: float = 8.0
     rt_consensus_sizes: tuple[int, ...] = (6, 10, 20)
@@ -72,6 +74,7 @@ QUICK = Plan(
     lockstep_sizes=(4, 20),
     lockstep_ticks=300,
     lockstep_repeats=1,
+    lockstep_hosted_sizes=(4,),
     euler_steps=200,
     latency_seconds=4.0,
     latency_repeats=1,
@@ -89,15 +92,21 @@ QUICK = Plan(
 )
 
 
-def _lockstep(plan: Plan, tmp: Path) -> dict[str, Any]:
+def _lockstep(plan: Plan, tmp: Path, *, hosted: bool = False) -> dict[str, Any]:
+    """Lockstep ticks/s at each n (median of repeats) and the CPU of every process per tick;
+    ``hosted``: all n agents in ONE agent process (``agent --id 1-n``)."""
     out: dict[str, Any] = {}
-    for n in plan.lockstep_sizes:
+    for n in plan.lockstep_hosted_sizes if hosted else plan.lockstep_sizes:
         ticks = (
             plan.lockstep_ticks if n <= 20 else max(150, plan.lockstep_ticks // 6)
         )  # n = 50: ~6 ticks/s
+        k = n if hosted else 1
         try:
             runs, loads = perf_common.repeat(
-                lambda n=n, t=ticks: runtime.lockstep_rate(tmp, n, ticks=t), plan.lockstep_repeats
+                lambda n=n, t=ticks, k=k: runtime.lockstep_rate(
+                    tmp, n, ticks=t, agents_per_process=k
+                ),
+                plan.lockstep_repeats,
             )
         except RuntimeError as exc:  # one size failing must not lose the others
             out[str(n)] = {"error": str(exc), "ticks": ticks, "load1": [perf_common.load1()]}
@@ -106,19 +115,36 @@ def _lockstep(plan: Plan, tmp: Path) -> dict[str, Any]:
             "median": perf_common.median(r["ticks_per_s"] for r in runs),
             "runs": [r["ticks_per_s"] for r in runs],
             "ticks": ticks,
+            "agents_per_process": k,
+            **{
+                key: perf_common.median(r[key] for r in runs)
+                for key in (
+                    "cpu_ms_per_tick",
+                    "cpu_ms_agents",
+                    "cpu_ms_coordinator",
+                    "cpu_ms_router",
+                    "cpu_ceiling_ticks_per_s",
+                )
+            },
             "load1": loads,
         }
     return out
 
 
-def _latency(plan: Plan, tmp: Path) -> dict[str, Any]:
+def _latency(plan: Plan, tmp: Path, *, agents_per_process: int = 1) -> dict[str, Any]:
     runs, loads = perf_common.repeat(
-        lambda: runtime.realtime_latency(tmp, runtime.LATENCY_AGENTS, seconds=plan.latency_seconds),
+        lambda: runtime.realtime_latency(
+            tmp,
+            runtime.LATENCY_AGENTS,
+            seconds=plan.latency_seconds,
+            agents_per_process=agents_per_process,
+        ),
         plan.latency_repeats,
     )
     return {
         "p50": perf_common.median(r["p50_ms"] for r in runs),
         "p99": perf_common.median(r["p99_ms"] for r in runs),
+        "agents_per_process": agents_per_process,
         "runs": runs,
         "load1": loads,
     }
@@ -195,7 +221,9 @@ def _sections(plan: Plan, tmp: Path) -> dict[str, Callable[[], Any]]:
             "load1": perf_common.load1(),
         },
         "lockstep": lambda: _lockstep(plan, tmp),
+        "lockstep_hosted": lambda: _lockstep(plan, tmp, hosted=True),
         "latency": lambda: _latency(plan, tmp),
+        "latency_hosted": lambda: _latency(plan, tmp, agents_per_process=plan.latency_hosted),
         "roundtrip": lambda: {
             **perf_bus.zenoh_roundtrip(samples=plan.roundtrip_samples),
             "load1": perf_common.load1(),
@@ -258,8 +286,14 @@ def _figures(details: dict[str, Any]) -> dict[str, Any]:
         "lockstep_ticks_per_s": get(
             "lockstep", lambda d: {n: v["median"] for n, v in d.items() if "median" in v}
         ),
+        "lockstep_hosted_ticks_per_s": get(
+            "lockstep_hosted", lambda d: {n: v["median"] for n, v in d.items() if "median" in v}
+        ),
         "euler_steps_per_s": get("euler", lambda d: d["steps_per_s"]),
         "realtime_latency_ms": get("latency", lambda d: {"p50": d["p50"], "p99": d["p99"]}),
+        "realtime_latency_hosted_ms": get(
+            "latency_hosted", lambda d: {"p50": d["p50"], "p99": d["p99"]}
+        ),
         "realtime_max_agents_20hz": get("realtime20", lambda d: d["max_agents"]),
         "realtime_max_agents_20hz_1pct": get("realtime20", perf_report.max_agents_1pct),
         "realtime_max_agents_20hz_consensus": get(

@@ -1,7 +1,9 @@
 """Time the distributed runtime on a real router (processes on localhost).
 
 * Lockstep tick rate (no sleeping anywhere: every wait ends on a message) for n = 4, 10, 20
-  agent processes on generated Henneberg scenarios. Goal: n = 4 at >= 500 ticks/s.
+  agent processes on generated Henneberg scenarios, with the CPU every process of the run
+  spent per tick and the rate that CPU allows on this machine's cores. Goal (issue 20):
+  n = 4 at >= 1000 ticks/s.
 * Realtime latency at 50 Hz with n = 10: from the State(k) an agent publishes (its header
   ``t_ns``) to the receipt of that agent's Command(k) by this benchmark's subscriber;
   p50 and p99. Goal: p99 <= 5 ms.
@@ -13,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import signal
 import socket
@@ -28,6 +31,7 @@ from typing import Any
 
 import msgspec
 import numpy as np
+import perf_common
 import zenoh
 from shapeform.formation import henneberg_graph
 from shapeform.protocols.bus import open_session
@@ -42,7 +46,7 @@ __all__ = [
     "main",
 ]
 
-GOAL_TICKS_PER_S_N4 = 500.0
+GOAL_TICKS_PER_S_N4 = 1000.0  # issue 20 (500 before it)
 GOAL_P99_MS = 5.0
 SIZES = (4, 10, 20)
 LATENCY_AGENTS = 10
@@ -156,16 +160,27 @@ def _wait_progress(
             raise RuntimeError(f"{what} stalled: no new tick for {stall_s:.0f} s ({count} seen)")
 
 
-def lockstep_rate(directory: Path, n: int, *, ticks: int) -> dict[str, Any]:
-    """Ticks per second of a lockstep run of ``ticks`` ticks, from the Gains' send times."""
+def lockstep_rate(
+    directory: Path, n: int, *, ticks: int, agents_per_process: int = 1
+) -> dict[str, Any]:
+    """Ticks per second of a lockstep run of ``ticks`` ticks, from the Gains' send times;
+    and the CPU every process of the run (router, coordinator, agents) spent per tick
+    between the same two Gains, with the tick rate that CPU allows on this machine's
+    cores (``cpu_ceiling_ticks_per_s``: the run is CPU-bound when it comes near it)."""
     scenario = write_scenario(directory, n, duration=ticks / RATE_HZ, mode="lockstep")
     sent: dict[int, int] = {}
     done = threading.Event()
+    first, last = WARMUP_TICKS, ticks - 1
+    pids: list[int] = []
+    cpu: dict[int, dict[int, float]] = {}
 
     def on_gains(sample: zenoh.Sample) -> None:
         head = _HEADER.decode(sample.payload.to_bytes())
-        sent.setdefault(head.tick, head.t_ns)
-        if head.tick >= ticks - 1:
+        if head.tick not in sent:
+            sent[head.tick] = head.t_ns
+            if head.tick in (first, last):
+                cpu[head.tick] = perf_common.cpu_seconds(pids)
+        if head.tick >= last:
             done.set()
 
     with (
@@ -174,27 +189,45 @@ def lockstep_rate(directory: Path, n: int, *, ticks: int) -> dict[str, Any]:
         open_session(BusConfig(mode="client", connect=(endpoint,))) as session,
     ):
         session.declare_subscriber(f"shapeform/bench-lockstep-{n}/coordinator/gains", on_gains)
-        _start(procs, scenario, endpoint, n)
+        _start(procs, scenario, endpoint, n, agents_per_process=agents_per_process)
+        pids.extend(p.pid for p in procs)
         _wait_progress(done, sent, what=f"n={n}: lockstep run")
-    first, last = WARMUP_TICKS, ticks - 1
     seconds = (sent[last] - sent[first]) / 1e9
+    per_tick = {
+        p: 1e3 * (cpu[last][p] - cpu[first][p]) / (last - first)
+        for p in cpu[last]
+        if p in cpu[first]
+    }
+    router, coordinator, agents = pids[0], pids[1], pids[2:]  # the order _start made them
+    cpu_ms = sum(per_tick.values())
     return {
         "agents": n,
+        "agents_per_process": agents_per_process,
         "ticks": last - first,
         "seconds": seconds,
         "ticks_per_s": (last - first) / seconds,
+        "cpu_ms_per_tick": cpu_ms,
+        "cpu_ms_router": per_tick.get(router, math.nan),
+        "cpu_ms_coordinator": per_tick.get(coordinator, math.nan),
+        "cpu_ms_agents": sum(per_tick.get(p, math.nan) for p in agents),
+        "cpu_ceiling_ticks_per_s": 1e3 * (os.cpu_count() or 1) / cpu_ms,
     }
 
 
 class LatencyRecorder:
-    """State(k) publish -> Command(k) receipt per (agent, tick), from a client session."""
+    """State(k) publish -> Command(k) receipt per (agent, tick), from a client session; and
+    where a tick's time goes (:meth:`chain_ms`), from the senders' stamps of State, Gains
+    and Command (one machine, one clock)."""
 
     def __init__(self, session: zenoh.Session, fleet: str) -> None:
         self.published: dict[tuple[int, int], int] = {}
         self.received: dict[tuple[int, int], int] = {}
+        self.commanded: dict[tuple[int, int], int] = {}  # the Command's own stamp
+        self.gains: dict[int, int] = {}
         self._lock = threading.Lock()
         session.declare_subscriber(f"shapeform/{fleet}/agent/*/state", self._on_sample)
         session.declare_subscriber(f"shapeform/{fleet}/agent/*/cmd", self._on_sample)
+        session.declare_subscriber(f"shapeform/{fleet}/coordinator/gains", self._on_gains)
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
         now = time.time_ns()
@@ -205,6 +238,12 @@ class LatencyRecorder:
                 self.published.setdefault((int(key[-2]), head.tick), head.t_ns)
             else:
                 self.received.setdefault((int(key[-2]), head.tick), now)
+                self.commanded.setdefault((int(key[-2]), head.tick), head.t_ns)
+
+    def _on_gains(self, sample: zenoh.Sample) -> None:
+        head = _HEADER.decode(sample.payload.to_bytes())
+        with self._lock:
+            self.gains.setdefault(head.tick, head.t_ns)
 
     def latencies_ms(self, warmup_ticks: int) -> np.ndarray:
         """Every pair's latency in ms after ``warmup_ticks``; RuntimeError if there is none."""
@@ -218,9 +257,43 @@ class LatencyRecorder:
             raise RuntimeError("no State/Command pairs observed")
         return np.array(lat)
 
+    def chain_ms(self, warmup_ticks: int, n: int) -> dict[str, Any]:
+        """p50 / p99 over the complete ticks after ``warmup_ticks`` (all n States and
+        Commands and the Gains seen) of the tick's three stretches: the first State to the
+        last (every agent publishing), the last State to the Gains (the coordinator) and
+        the Gains to the last Command (the agents' steps)."""
+        states: dict[int, list[int]] = {}
+        cmds: dict[int, list[int]] = {}
+        with self._lock:
+            for (_, tick), t in self.published.items():
+                states.setdefault(tick, []).append(t)
+            for (_, tick), t in self.commanded.items():
+                cmds.setdefault(tick, []).append(t)
+            gains = dict(self.gains)
+        rows = [
+            (
+                max(states[k]) - min(states[k]),
+                gains[k] - max(states[k]),
+                max(cmds[k]) - gains[k],
+            )
+            for k in sorted(gains)
+            if k >= warmup_ticks and len(states.get(k, ())) == n and len(cmds.get(k, ())) == n
+        ]
+        if not rows:
+            return {}
+        arr = np.array(rows) / 1e6
+        names = ("states_spread", "last_state_to_gains", "gains_to_last_command")
+        out: dict[str, Any] = {"ticks": len(rows)}
+        for name, col in zip(names, arr.T, strict=True):
+            out[name] = {"p50": float(np.percentile(col, 50)), "p99": float(np.percentile(col, 99))}
+        return out
 
-def realtime_latency(directory: Path, n: int, *, seconds: float) -> dict[str, Any]:
-    """p50/p99 of State(k) publish -> Command(k) receipt, per agent and tick, at 50 Hz."""
+
+def realtime_latency(
+    directory: Path, n: int, *, seconds: float, agents_per_process: int = 1
+) -> dict[str, Any]:
+    """p50/p99 of State(k) publish -> Command(k) receipt, per agent and tick, at 50 Hz
+    (``agents_per_process`` agents hosted by each agent process)."""
     scenario = write_scenario(directory, n, duration=seconds, mode="realtime")
     with (
         _processes() as procs,
@@ -228,16 +301,18 @@ def realtime_latency(directory: Path, n: int, *, seconds: float) -> dict[str, An
         open_session(BusConfig(mode="client", connect=(endpoint,))) as session,
     ):
         recorder = LatencyRecorder(session, f"bench-realtime-{n}")
-        _start(procs, scenario, endpoint, n)
+        _start(procs, scenario, endpoint, n, agents_per_process=agents_per_process)
         procs[1].wait(timeout=seconds + 90)  # the coordinator ends with the run
     arr = recorder.latencies_ms(WARMUP_TICKS)
     return {
         "agents": n,
+        "agents_per_process": agents_per_process,
         "rate_hz": RATE_HZ,
         "samples": int(arr.size),
         "p50_ms": float(np.percentile(arr, 50)),
         "p99_ms": float(np.percentile(arr, 99)),
         "max_ms": float(arr.max()),
+        "chain_ms": recorder.chain_ms(WARMUP_TICKS, n),
     }
 
 

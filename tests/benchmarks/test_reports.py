@@ -207,3 +207,48 @@ def test_the_hosted_fleet_is_judged_against_200_agents_with_and_without_one_late
     assert "the fleet in 2 agent processes" in zero["figure"]
     lines = perf_report._md_scaling({"details": details})
     assert "| coordinator | 200 | 100 | 155 | 155 | 0 | 0 | 155 |" in "\n".join(lines)
+
+
+def test_lockstep_is_reported_with_its_cpu_ceiling_and_in_one_process():
+    """Issue 20: each lockstep rate beside the CPU every process spent per tick and the rate
+    that CPU allows on the machine's cores; all agents in one process beside one per agent;
+    the latency with the agents hosted beside the default layout."""
+    import perf_report
+    import run
+
+    def lock(rate, cpu, k):
+        return {"median": rate, "runs": [rate], "ticks": 300, "agents_per_process": k,
+                "cpu_ms_per_tick": cpu, "cpu_ms_agents": cpu - 1.0, "cpu_ms_coordinator": 0.75,
+                "cpu_ms_router": 0.25, "cpu_ceiling_ticks_per_s": 2000.0 / cpu,
+                "load1": [1.5]}  # fmt: skip
+
+    def lat(p99, k):
+        chain = {"ticks": 48, "states_spread": {"p50": 1.0, "p99": 2.0},
+                 "last_state_to_gains": {"p50": 3.0, "p99": 4.0},
+                 "gains_to_last_command": {"p50": 0.5, "p99": 0.75}}  # fmt: skip
+        run_ = {"samples": 480, "p50_ms": p99 / 2, "p99_ms": p99, "max_ms": p99 + 1,
+                "chain_ms": chain}  # fmt: skip
+        return {"p50": p99 / 2, "p99": p99, "agents_per_process": k, "runs": [run_],
+                "load1": [1.0]}  # fmt: skip
+
+    details = {
+        "lockstep": {"4": lock(400.0, 4.0, 1), "20": lock(40.0, 40.0, 1)},
+        "lockstep_hosted": {"4": lock(600.0, 2.5, 4), "20": lock(150.0, 10.0, 20)},
+        "latency": lat(16.0, 1),
+        "latency_hosted": lat(6.5, 10),
+    }
+    figures = run._figures(details)
+    rows = perf_report.verdicts({**figures, "details": details, "meta": {"cpus": 2}})
+    h20 = rows["lockstep_hosted_20"]
+    assert (h20["measured"], h20["baseline"], h20["met"], h20["ratio"]) == (150, 40, False, 3.75)
+    assert rows["lockstep_hosted_4"]["goal"] == ">= 1000 ticks/s"
+    assert rows["lockstep_hosted_4"]["load1"] == "1.5"
+    lh = rows["latency_hosted"]
+    assert (lh["measured"], lh["baseline"], lh["met"]) == (6.5, 16.0, False)
+    assert "10 agents per process" in lh["figure"]
+    text = "\n".join(perf_report._md_scaling({"details": details, "meta": {"cpus": 2}}))
+    assert "| 20 | 150 | 150 | - | - | 10 | 9 | 0.75 | 0.25 | 200 | 1.5 |" in text
+    assert "| 4 | 400 | 400 | - | - | 4 | 3 | 0.75 | 0.25 | 500 | 1.5 |" in text
+    assert "all agents in one process" in text and "on 2 cores" in text
+    assert "### Realtime latency, n = 10 at 50 Hz, 10 agents per process" in text
+    assert "| 1 | 480 | 3.25 | 6.5 | 7.5 | 1 / 2 | 3 / 4 | 0.5 / 0.75 | 1.0 |" in text
