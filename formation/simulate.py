@@ -8,13 +8,20 @@ so they come from the solver's own steps rather than from a coarse sample.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
 from shapeform.formation.control import FormationLaw
 from shapeform.formation.errors import IntegrationError
 
-__all__ = ["Trajectory", "simulate_euler", "simulate_ode", "trajectory_from_samples"]
+__all__ = [
+    "Trajectory",
+    "observed_samples",
+    "simulate_euler",
+    "simulate_ode",
+    "trajectory_from_samples",
+]
 
 
 @dataclass(frozen=True)
@@ -63,6 +70,36 @@ def trajectory_from_samples(
         route_lengths=steps.sum(axis=0),
         integrator=integrator,
     )
+
+
+def observed_samples(
+    positions: Mapping[tuple[int, int], tuple[float, float]], *, ticks: int, initial: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(z, filled)`` of a run observed as ``positions[(k, agent)] = (x, y)`` (agents 1..n,
+    ticks 0..``ticks``): z (ticks+1, n, 2), filled (ticks+1, n) where a State was missing.
+
+    A missing State is carried forward from the agent's previous one; before an agent's
+    first State (it went live late: a realtime agent that overran tick 0), its first
+    observed position, never ``initial`` (a vehicle's position is the autopilot's, which
+    need not be the scenario's); an agent never observed stays at ``initial`` (n, 2)."""
+    n = len(initial)
+    z = np.empty((ticks + 1, n, 2))
+    filled = np.zeros((ticks + 1, n), dtype=bool)
+    first: dict[int, int] = {}
+    for k, a in positions:
+        if 0 <= k <= ticks and k < first.get(a, ticks + 1):
+            first[a] = k
+    for a in range(1, n + 1):
+        k0 = first.get(a)
+        prev = tuple(initial[a - 1]) if k0 is None else positions[(k0, a)]
+        for k in range(ticks + 1):
+            p = positions.get((k, a))
+            if p is None:
+                filled[k, a - 1] = True
+                p = prev
+            prev = p
+            z[k, a - 1] = p
+    return z, filled
 
 
 def simulate_euler(law: FormationLaw, z0: np.ndarray, *, duration: float, dt: float) -> Trajectory:

@@ -3,7 +3,8 @@ every vehicle's FlightStatus (``shapeform.flights``).
 
 From the observed States it builds the run's samples ``z`` (ticks+1, n, 2) — the latest
 State of each agent and tick, carried forward over ticks an agent did not report (a
-realtime agent that skipped a tick, or one that was down) — and the metrics with
+realtime agent that skipped a tick, or one that was down; before an agent's first State,
+back from it: ``formation.simulate.observed_samples``) — and the metrics with
 ``formation.simulate.trajectory_from_samples`` and ``formation.metrics.run_metrics``,
 exactly as ``simulate`` does for the in-process run.
 """
@@ -19,7 +20,7 @@ import zenoh
 from shapeform.flights import FlightLog
 from shapeform.formation import FormationLaw
 from shapeform.formation.metrics import run_metrics, shape_error
-from shapeform.formation.simulate import trajectory_from_samples
+from shapeform.formation.simulate import observed_samples, trajectory_from_samples
 from shapeform.localizer.metrics import target_metrics
 from shapeform.protocols.bus import Received, Receiver
 from shapeform.protocols.codec import Inbox
@@ -177,21 +178,11 @@ class Observer:
             return None if self.last_estimate is None else self.last_estimate.tick
 
     def samples(self) -> tuple[np.ndarray, np.ndarray, int]:
-        """``(t, z, filled)``: times (K+1,), positions (K+1, n, 2), count of carried-forward
-        samples."""
-        z = np.empty((self.ticks + 1, self.n, 2))
-        filled = 0
+        """``(t, z, filled)``: times (K+1,), positions (K+1, n, 2), count of filled-in
+        samples (``formation.simulate.observed_samples``)."""
         with self._lock:
-            last = {a: tuple(self.scenario.initial[a - 1]) for a in range(1, self.n + 1)}
-            for k in range(self.ticks + 1):
-                for a in range(1, self.n + 1):
-                    p = self._pos.get((k, a))
-                    if p is None:
-                        filled += 1
-                        p = last[a]
-                    last[a] = p
-                    z[k, a - 1] = p
-        return np.arange(self.ticks + 1) * self.scenario.control.dt, z, filled
+            z, filled = observed_samples(self._pos, ticks=self.ticks, initial=self.scenario.initial)
+        return np.arange(self.ticks + 1) * self.scenario.control.dt, z, int(filled.sum())
 
     def metrics(self, law: FormationLaw, *, integrator: str) -> dict[str, Any]:
         """The ``simulate`` metrics of the observed run, plus what the bus showed."""

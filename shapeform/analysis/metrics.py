@@ -2,8 +2,9 @@
 
 The agents' States of tick ``k`` make ``z(k)`` (DESIGN.md §2, tick protocol). The run
 is analysed up to the last tick with every agent's State (for a cut file: the cut); a
-State missing before that is carried forward from the agent's previous one (the initial
-position at tick 0), as the launcher's observer does, and counted in ``missing_states``.
+State missing before that is carried forward from the agent's previous one (before its
+first, back from that first: ``formation.simulate.observed_samples``), as the launcher's
+observer does, and counted in ``missing_states``.
 ``formation.simulate.trajectory_from_samples`` and ``formation.metrics.run_metrics`` then
 compute everything (integrator ``"recorded"``). With Estimate messages (or a target) the
 target keys are added from the last Estimate by ``localizer.metrics.target_metrics``, as
@@ -24,7 +25,7 @@ from shapeform.flights import vehicle_problems
 from shapeform.formation import FormationLaw
 from shapeform.formation.consensus import scale_estimate_error
 from shapeform.formation.metrics import run_metrics
-from shapeform.formation.simulate import Trajectory, trajectory_from_samples
+from shapeform.formation.simulate import Trajectory, observed_samples, trajectory_from_samples
 from shapeform.localizer.metrics import target_metrics
 from shapeform.reference import consensus_metrics, guided_metrics, guided_series
 from shapeform.scenario.law import law_for
@@ -100,20 +101,8 @@ def last_complete_tick(rec: Recording) -> int:
 
 def samples(rec: Recording, last: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(t, z, filled)`` of ticks 0..last (see the module docstring)."""
-    n = rec.scenario.n
-    z = np.empty((last + 1, n, 2))
-    filled = np.zeros((last + 1, n), dtype=bool)
-    prev = {a: tuple(rec.scenario.initial[a - 1]) for a in range(1, n + 1)}
-    for k in range(last + 1):
-        for a in range(1, n + 1):
-            state = rec.states.get((k, a))
-            if state is None:
-                filled[k, a - 1] = True
-                point = prev[a]
-            else:
-                point = (state.x, state.y)
-            prev[a] = point
-            z[k, a - 1] = point
+    positions = {key: (state.x, state.y) for key, state in rec.states.items() if key[0] <= last}
+    z, filled = observed_samples(positions, ticks=last, initial=rec.scenario.initial)
     return np.arange(last + 1) * rec.scenario.control.dt, z, filled
 
 

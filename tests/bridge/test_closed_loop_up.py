@@ -27,7 +27,10 @@ from shapeform.reference import reference_run
 from tests.helpers import PYTHON, REPO, Child, shapeform_cmd
 
 E1 = REPO / "scenarios" / "paper-e1.toml"
-DURATION = 8.0
+#: E1 converges to ~1e-6 in 8 s on a quiet machine; 12 s leaves room for the start-up
+#: delay of a loaded machine (an agent that learns the epoch late HOLDs the fleet until its
+#: first State: a fresh-clone CI run at 8 s ended at 0.0166 through MAVProxy)
+DURATION = 12.0
 OFFSET = np.array([30.0, -20.0])  # m, north and east of the scenario's initial positions
 # the metrics' `converged` threshold: ~1e-6 after 8 s on a quiet machine (positions from
 # LOCAL_POSITION_NED), but the loop delay under load slows convergence (a fresh-clone CI run
@@ -101,13 +104,15 @@ def _closed_loop(spawn: Callable[..., Child], tmp_path: Path, url: str) -> None:
     assert code == 0, "\n".join(up.stderr_lines[-40:])
     metrics: dict[str, Any] = json.loads(up.stdout_lines[-1])
     assert metrics["children"]["bridge"] == 0
-    assert metrics["shape_error"] < SHAPE_TOL and metrics["converged"] is True
+    seen = {k: metrics.get(k) for k in ("shape_error", "converged", "observed", "vehicles")}
+    assert metrics["shape_error"] < SHAPE_TOL and metrics["converged"] is True, seen
 
     scenario = load_scenario(path, overrides={"mode": "realtime", "duration": DURATION})
     _, _, reference = reference_run(scenario, integrator="ode")
     assert abs(metrics["final_scale"] / reference["final_scale"] - 1) < SCALE_TOL
     z = np.array(json.loads((run_dir / "trajectory.json").read_text())["z"])
     # where the autopilots are, not where a kinematic model would start: homes + offset
+    # (also for an agent that went live after tick 0: formation.simulate.observed_samples)
     np.testing.assert_allclose(z[0], scenario.initial + OFFSET, atol=0.01)
     # the path depends on the loop delay (SCALE_TOL): 0.151 m was seen on a loaded machine
     np.testing.assert_allclose(z[-1], np.array(reference["final_positions"]) + OFFSET, atol=0.3)

@@ -8,7 +8,7 @@ from shapeform.formation import FinalScaleUnreachableError, FormationLaw, LawSpe
 from shapeform.formation.gains import final_scale_gains
 from shapeform.formation.metrics import run_metrics
 from shapeform.formation.rigidity import half_sq_lengths
-from shapeform.formation.simulate import simulate_euler, simulate_ode
+from shapeform.formation.simulate import observed_samples, simulate_euler, simulate_ode
 
 E1_EDGES = [[0, 1], [1, 2], [2, 3], [0, 2], [3, 0]]
 E1_SBAR = np.array([3.0, 3.0, 3.0, 2.0, 3.0])
@@ -106,3 +106,29 @@ def test_similarity_flags_a_mirror_image_only() -> None:
     assert similarity_error(flipped, pts).error > 0.1
     equilateral = np.array([[0.0, 0.0], [1.0, 0.0], [0.5, np.sqrt(3) / 2]])
     assert not similarity_error(equilateral * 2.0, equilateral).mirrored  # symmetric: no flag
+
+
+def test_observed_samples_fill_gaps_forward_and_a_late_start_back_never_from_the_scenario() -> None:
+    """A missing State carries the agent's previous one; before an agent's first State its
+    first observed position (a vehicle 30 m from the scenario's start stays there: the
+    tick-0 sample is never the scenario's initial point); an agent never seen keeps
+    ``initial``; ``filled`` marks exactly the filled samples."""
+    initial = np.array([[0.0, 0.0], [1.0, 2.0], [5.0, 5.0]])
+    positions = {
+        (0, 1): (10.0, 0.0),
+        (2, 1): (12.0, 0.0),  # tick 1 missing: carried forward from tick 0
+        (2, 2): (31.0, -18.0),  # went live at tick 2
+        (3, 2): (31.5, -18.0),
+        (9, 2): (99.0, 99.0),  # beyond ticks: ignored
+    }
+    z, filled = observed_samples(positions, ticks=3, initial=initial)
+    assert z.shape == (4, 3, 2) and filled.shape == (4, 3)
+    np.testing.assert_array_equal(z[:, 0], [[10, 0], [10, 0], [12, 0], [12, 0]])
+    np.testing.assert_array_equal(z[:, 1], [[31, -18], [31, -18], [31, -18], [31.5, -18]])
+    np.testing.assert_array_equal(z[:, 2], np.repeat(initial[2:], 4, axis=0))
+    assert filled.tolist() == [
+        [False, True, True],
+        [True, True, True],
+        [False, False, True],
+        [True, False, True],
+    ]
