@@ -41,7 +41,7 @@ GOALS = {  # issue 20's goals where it set them (lockstep, latency, 20 Hz, floor
     "realtime20_grouped": "n >= 50",
     "realtime20_hosted": "200 hosted agents, zero missed ticks",
     "realtime20_hosted_1pct": "reported (200 wanted)",
-    "recorder": ">= 50k msg/s",
+    "recorder": "zero loss at 50k msg/s offered (>= 95% of it achieved)",
     "localizer": "< 1 ms for 10 sensors",
     "rss": "<= 60 MB",
     "startup": "<= 3 s",

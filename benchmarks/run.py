@@ -1,12 +1,14 @@
 """The performance suite: every figure of docs/PERFORMANCE.md in one command.
 
-Usage: ``.venv/bin/python benchmarks/run.py [--quick] [--json] [--write | --no-write]``
-(``make bench``). Prints one JSON object with ``--json`` (else a table) and rewrites
+Usage: ``.venv/bin/python benchmarks/run.py [--quick] [--json] [--write | --no-write]
+[--save FILE] [--report-from FILE]`` (``make bench``). Prints one JSON object with ``--json``
+(else a table), saves it to ``--save`` (default ``runs/bench-<start>.json``), and rewrites
 ``docs/PERFORMANCE.md`` (not after ``--quick`` unless ``--write``) (each figure beside its
 goal and its ratio to a baseline measured in the same run), keeping the hand-written
 analysis between the markers of ``perf_report``. The machine is shared and noisy: figures
 are medians over repeated runs, each with the 1-minute load average seen while it was
-measured.
+measured. ``--report-from FILE`` measures nothing: it rewrites the page from a saved run
+(after a change to the report's layout or wording, not to what it measures).
 
 It calls the existing benchmark modules (``w_eval``, ``runtime``, ``recorder``,
 ``localizer``) and the suite's own ``perf_euler``, ``perf_bus``, ``perf_realtime``,
@@ -336,7 +338,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--out", type=Path, default=perf_common.HERE.parent / "docs" / "PERFORMANCE.md"
     )
+    parser.add_argument("--save", type=Path, help="the result JSON (default runs/bench-*.json)")
+    parser.add_argument(
+        "--report-from", type=Path, help="rewrite the page from a saved result; measure nothing"
+    )
     args = parser.parse_args(argv)
+    if args.report_from is not None:
+        return _report_from(args.report_from, args.out)
     started = time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime())
     t0 = time.perf_counter()
     suite = run_suite(
@@ -357,6 +365,12 @@ def main(argv: list[str] | None = None) -> int:
         "details": suite["details"],
     }
     result["goals"] = perf_report.verdicts(result)
+    save = args.save or (
+        perf_common.HERE.parent / "runs" / f"bench-{started[:19].replace(' ', 'T')}.json"
+    )
+    save.parent.mkdir(parents=True, exist_ok=True)
+    save.write_text(json.dumps(result, default=str) + "\n", encoding="utf-8")
+    print(f"result saved to {save}", file=sys.stderr)
     if (
         args.write if args.write is not None else not args.quick
     ):  # a quick run keeps the full run's page
@@ -366,6 +380,21 @@ def main(argv: list[str] | None = None) -> int:
     else:
         print(perf_report.table(result))
     return 1 if suite["errors"] else 0
+
+
+def _report_from(path: Path, out: Path) -> int:
+    """``--report-from``: the page and the table of a saved result, its verdicts re-judged."""
+    try:
+        result = json.loads(path.read_text(encoding="utf-8"))
+        if not isinstance(result, dict) or "meta" not in result or "details" not in result:
+            raise ValueError("no bench result (keys meta, details)")
+    except (OSError, ValueError) as exc:
+        print(f"error: --report-from {path}: {exc}", file=sys.stderr)
+        return 2
+    result["goals"] = perf_report.verdicts(result)
+    perf_report.write(out, result)
+    print(perf_report.table(result))
+    return 0
 
 
 if __name__ == "__main__":

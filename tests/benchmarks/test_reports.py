@@ -252,3 +252,51 @@ def test_lockstep_is_reported_with_its_cpu_ceiling_and_in_one_process():
     assert "all agents in one process" in text and "on 2 cores" in text
     assert "### Realtime latency, n = 10 at 50 Hz, 10 agents per process" in text
     assert "| 1 | 480 | 3.25 | 6.5 | 7.5 | 1 / 2 | 3 / 4 | 0.5 / 0.75 | 1.0 |" in text
+
+
+def _floor_only_result() -> dict:
+    import run
+
+    details = {"floor": {"10": {"agents": 10, "g_tri_edges": 30, "neighbours_of_agent_1": 5,
+               "ticks": 300, "cpu_ms_per_tick": {"agent": 1.2, "agent_floor": 1.0,
+               "coordinator": 2.0, "coordinator_floor": 1.0},
+               "cpu_ms_per_tick_agents_median": 1.2, "agent_over_floor": 1.2,
+               "coordinator_over_floor": 2.0, "load1": [0.5, 0.7]}}}  # fmt: skip
+    return {**run._figures(details), "details": details, "errors": {},
+            "meta": {"quick": False, "started": "2026-12-22 08:00:00 UTC", "cpus": 2,
+                     "python": "3.11", "seconds": 1.0, "load1_end": 0.5}}  # fmt: skip
+
+
+def test_a_saved_bench_result_rewrites_the_page_without_measuring(tmp_path, capsys):
+    """``run.py --report-from``: the page from a saved result, the verdicts judged again
+    (a stale "met" in the file does not survive), the hand-written analysis kept."""
+    import json
+
+    import perf_report
+    import run
+
+    saved = _floor_only_result()
+    saved["goals"] = {"floor_10": {"met": False}}  # stale: 1.2 <= 1.5 is met
+    (tmp_path / "r.json").write_text(json.dumps(saved))
+    page = tmp_path / "P.md"
+    page.write_text(f"old\n{perf_report.BEGIN}\nkept by hand\n{perf_report.END}\n")
+    assert run.main(["--report-from", str(tmp_path / "r.json"), "--out", str(page)]) == 0
+    text = page.read_text()
+    assert "2026-12-22 08:00:00 UTC" in text and "kept by hand" in text and "old" not in text
+    assert "| 10 | 30 | 5 | 300 | 1.2 | 1 | 1.2 |" in text
+    row = next(line for line in text.splitlines() if "agent CPU per lockstep tick, n = 10" in line)
+    assert "| yes |" in row
+    assert "agent CPU per lockstep tick, n = 10" in capsys.readouterr().out  # the table
+
+
+@pytest.mark.parametrize("content", ["not json", "[1, 2]", '{"meta": {}}'])
+def test_a_bad_saved_result_is_one_line_and_the_page_is_untouched(tmp_path, capsys, content):
+    import run
+
+    bad, page = tmp_path / "bad.json", tmp_path / "P.md"
+    bad.write_text(content)
+    page.write_text("the page\n")
+    assert run.main(["--report-from", str(bad), "--out", str(page)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--report-from" in err[0] and str(bad) in err[0]
+    assert page.read_text() == "the page\n"
