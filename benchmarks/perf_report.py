@@ -75,29 +75,24 @@ def verdicts(r: dict[str, Any]) -> dict[str, dict[str, Any]]:
         }
         out["w_eval"]["met"] = w["sparse"] <= 2.0 and (out["w_eval"]["ratio"] or 0) >= 20
     lock, euler = r.get("lockstep_ticks_per_s") or {}, r.get("euler_steps_per_s") or {}
-    for n, goal in (("4", 1000.0), ("20", 200.0)):
-        if n in lock:
-            out[f"lockstep_{n}"] = {
-                "figure": f"lockstep ticks/s, n = {n}",
-                "measured": lock[n],
-                "met": lock[n] >= goal,
-                "baseline": euler.get(n),
-                "baseline_name": f"in-process Euler steps/s, n = {n}",
-                "ratio": _ratio(lock[n], euler.get(n)),
-                "ratio_name": "lockstep / Euler",
-            }
     hosted = r.get("lockstep_hosted_ticks_per_s") or {}
-    for n, goal in (("4", 1000.0), ("20", 200.0)):
-        if n in hosted:
-            out[f"lockstep_hosted_{n}"] = {
-                "figure": f"lockstep ticks/s, n = {n}, all agents in one process",
-                "measured": hosted[n],
-                "met": hosted[n] >= goal,
-                "baseline": lock.get(n),
-                "baseline_name": "one process per agent, same run",
-                "ratio": _ratio(hosted[n], lock.get(n)),
-                "ratio_name": "one process / one per agent",
-            }
+    layouts = (  # key, rates, figure suffix, baseline rates and their name, ratio name
+        ("lockstep", lock, "", euler, "in-process Euler steps/s, n = {n}", "lockstep / Euler"),
+        ("lockstep_hosted", hosted, ", all agents in one process", lock,
+         "one process per agent, same run", "one process / one per agent"),
+    )  # fmt: skip
+    for key, rates, suffix, base, base_name, ratio_name in layouts:
+        for n, goal in (("4", 1000.0), ("20", 200.0)):
+            if n in rates:
+                out[f"{key}_{n}"] = {
+                    "figure": f"lockstep ticks/s, n = {n}{suffix}",
+                    "measured": rates[n],
+                    "met": rates[n] >= goal,
+                    "baseline": base.get(n),
+                    "baseline_name": base_name.format(n=n),
+                    "ratio": _ratio(rates[n], base.get(n)),
+                    "ratio_name": ratio_name,
+                }
     for n, row in (d.get("floor") or {}).items():
         c = row["cpu_ms_per_tick"]
         out[f"floor_{n}"] = {

@@ -9,45 +9,33 @@ import os
 import signal
 import threading
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from typing import Any
 
 import pytest
 import zenoh
 from shapeform.protocols.bus import Received, open_session
 from shapeform.protocols.config import BusConfig
 from shapeform.protocols.keys import state_key
-from shapeform.protocols.lifecycle import Clocks, Presence, StopFlag
+from shapeform.protocols.lifecycle import Presence
 from shapeform.protocols.messages import State
 from shapeform.protocols.runtime import Build, BusProcess, serve_many
 
 from shapeform.errors import UsageError
 from tests.helpers import free_port, wait_until
+from tests.protocols.tick_stand import StandConfig
 
 WAIT_S = 20.0
 
 
-@dataclass(frozen=True)
-class _Scenario:
-    hash: str = "0123456789abcdef"
-    n: int = 3
-
-
-@dataclass(frozen=True)
-class _Config:
-    scenario: _Scenario = field(default_factory=_Scenario)
-    bus: BusConfig = field(default_factory=lambda: BusConfig(mode="peer"))
-    fleet: str = "serve-many"
-    clocks: Clocks = field(default_factory=Clocks)
-    stop: StopFlag = field(default_factory=StopFlag)
-    status_period_s: float = 1.0
-    connect_retry_s: float = 0.0
+def _config(**changes: Any) -> StandConfig:
+    return StandConfig(**{"fleet": "serve-many", **changes})
 
 
 class _Stand(BusProcess):
     """A stand-in run: goes live, then ``then(self)`` gives its exit code."""
 
     def __init__(
-        self, config: _Config, session: zenoh.Session, name: str, then: Callable[[_Stand], int]
+        self, config: StandConfig, session: zenoh.Session, name: str, then: Callable[[_Stand], int]
     ) -> None:
         super().__init__(config, session, sender=name, status_key=f"shapeform/x/{name}/status")
         self.then = then
@@ -60,7 +48,7 @@ class _Stand(BusProcess):
 
 
 def _builds(
-    config: _Config, plan: dict[str, Callable[[_Stand], int]], made: list[_Stand]
+    config: StandConfig, plan: dict[str, Callable[[_Stand], int]], made: list[_Stand]
 ) -> list[tuple[str, Build]]:
     def build(name: str) -> Build:
         def make(session: zenoh.Session) -> _Stand:
@@ -78,7 +66,7 @@ def _until_stopped(run: _Stand) -> int:
 
 
 def test_every_run_has_its_thread_and_token_and_the_worst_code_wins() -> None:
-    config = _Config()
+    config = _config()
     seen: dict[str, set[str]] = {}
     names = {"agent-1", "agent-2", "agent-3"}
     gate = threading.Barrier(3, timeout=WAIT_S)
@@ -105,7 +93,7 @@ def test_every_run_has_its_thread_and_token_and_the_worst_code_wins() -> None:
 
 
 def test_a_run_that_raises_stops_the_others_and_its_error_comes_out() -> None:
-    config = _Config()
+    config = _config()
 
     def fail(_run: _Stand) -> int:
         raise UsageError("no such vehicle")
@@ -118,7 +106,7 @@ def test_a_run_that_raises_stops_the_others_and_its_error_comes_out() -> None:
 
 
 def test_a_signal_stops_every_run() -> None:
-    config = _Config()
+    config = _config()
 
     def signal_self(run: _Stand) -> int:
         os.kill(os.getpid(), signal.SIGTERM)  # serve_many's handler only sets the flag
@@ -143,7 +131,7 @@ def test_hosted_runs_share_one_subscriber_per_key_and_decode_each_sample_once() 
     every sample to both, decoded once (accepted counts samples, not deliveries); agent-3's
     handler raising leaves agent-2's deliveries whole (counted "handler-error"); agent-3
     closing removes only its handler."""
-    config = _Config()
+    config = _config()
     key = state_key(config.fleet, 1)
     got: dict[str, list[int]] = {"agent-2": [], "agent-3": []}
     subscribed = threading.Barrier(3, timeout=WAIT_S)
@@ -197,7 +185,7 @@ def test_hosted_runs_share_one_subscriber_per_key_and_decode_each_sample_once() 
 
 def test_a_run_on_its_own_session_subscribes_as_before() -> None:
     """Outside serve_many a BusProcess has no shared receive path."""
-    config = _Config()
+    config = _config()
     with open_session(config.bus) as session:
         run = _Stand(config, session, "agent-1", lambda _r: 0)
         with run:
@@ -212,7 +200,7 @@ def test_hosted_runs_hand_each_other_their_messages_in_process_and_still_hear_th
     only: zenoh's own loopback would deliver it a second time); a State from another
     session still arrives through the shared subscriber, decoded, exactly once."""
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    config = _Config(bus=BusConfig(mode="peer", listen=(endpoint,)))
+    config = _config(bus=BusConfig(mode="peer", listen=(endpoint,)))
     key = state_key(config.fleet, 1)
     got: list[tuple[State, str]] = []
     sent: list[State] = []

@@ -1,6 +1,7 @@
-"""The stand-in process config of the hosted-tick tests (test_realtime_together,
-test_lockstep_together): what :class:`protocols.ticking.TickProcess` reads, on a real zenoh
-peer session; each test sets the scenario size, timing and tick mode it needs."""
+"""The stand-in process config of the hosted-run tests (test_serve_many,
+test_realtime_together, test_lockstep_together): what :class:`protocols.ticking.TickProcess`
+(and so :class:`protocols.runtime.BusProcess`) reads, on a real zenoh peer session; each
+test sets the scenario size, timing and tick mode it needs."""
 
 from __future__ import annotations
 
