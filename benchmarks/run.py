@@ -368,9 +368,14 @@ def main(argv: list[str] | None = None) -> int:
     save = args.save or (
         perf_common.HERE.parent / "runs" / f"bench-{started[:19].replace(' ', 'T')}.json"
     )
-    save.parent.mkdir(parents=True, exist_ok=True)
-    save.write_text(json.dumps(result, default=str) + "\n", encoding="utf-8")
-    print(f"result saved to {save}", file=sys.stderr)
+    saved = True
+    try:  # a failed save must not lose the run's page and table
+        save.parent.mkdir(parents=True, exist_ok=True)
+        save.write_text(json.dumps(result, default=str) + "\n", encoding="utf-8")
+        print(f"result saved to {save}", file=sys.stderr)
+    except OSError as exc:
+        saved = False
+        print(f"error: --save {save}: {exc}", file=sys.stderr)
     if (
         args.write if args.write is not None else not args.quick
     ):  # a quick run keeps the full run's page
@@ -379,7 +384,7 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(result, default=str))
     else:
         print(perf_report.table(result))
-    return 1 if suite["errors"] else 0
+    return 1 if suite["errors"] or not saved else 0
 
 
 def _report_from(path: Path, out: Path) -> int:

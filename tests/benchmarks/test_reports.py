@@ -300,3 +300,23 @@ def test_a_bad_saved_result_is_one_line_and_the_page_is_untouched(tmp_path, caps
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--report-from" in err[0] and str(bad) in err[0]
     assert page.read_text() == "the page\n"
+
+
+def test_a_run_that_cannot_save_its_result_still_writes_its_page(tmp_path, capsys, monkeypatch):
+    """The result is saved before the page is written: a bad ``--save`` is one line and
+    exit 1, and the page of the run is still written (a FAKE suite stands in: nothing is
+    measured)."""
+    import run
+
+    page = tmp_path / "P.md"
+    monkeypatch.setattr(
+        run, "run_suite", lambda plan, log: {"details": {}, "errors": {}, "section_seconds": {}}
+    )
+    blocked = tmp_path / "a-file"
+    blocked.write_text("")
+    rc = run.main(["--write", "--out", str(page), "--save", str(blocked / "r.json")])
+    err = [line for line in capsys.readouterr().err.splitlines() if "--save" in line]
+    assert rc == 1 and len(err) == 1 and str(blocked / "r.json") in err[0]
+    assert page.read_text().startswith("# Performance")
+    good = tmp_path / "runs" / "r.json"
+    assert run.main(["--no-write", "--save", str(good)]) == 0 and "meta" in good.read_text()
