@@ -1,22 +1,26 @@
 """Boot a REAL PX4 (SITL with SIH), fetch its event texts over MAVLink FTP, decode its EVENTs.
 
 Run by ``test_px4_events_sitl.py`` inside private network and mount namespaces
-(``unshare -n -m``, loopback up); prints one ``RESULT {json}`` line. PX4 keeps a UNIX
+(``unshare -n``, loopback up, then ``tests.sitl.netns.private_tmp_prefix``): PX4 keeps a UNIX
 socket and a lock at ``/tmp/px4-sock-N`` / ``/tmp/px4_lock-N`` whatever the network
 namespace, so a second PX4 instance 0 on the machine would take the first one's start-up
-commands: this script first puts ``<workdir>/tmp`` over ``/tmp`` (the working directory
-bound back at its own path), and refuses to when its mount namespace is its parent's.
-Builds a runtime copy of the PX4 folder
-(``--px4``: ``bin/px4``, ``bin/px4-alias.sh``, ``etc/``, a ``px4-NAME -> px4`` link for
-each name of ``links.txt``) under ``--workdir``, starts ``px4 -i 0`` in its own process
-group and kills it by PID at the end. Talks to its offboard/API link (PX4 sends to UDP
-14540, listens on 14580) with the bridge's pieces: ``MetadataFetch`` (component metadata
-+ MAVLink FTP), ``EventReceiver`` and ``EventCatalog``. ARM is sent as soon as the vehicle
-is heard (and every 0.5 s, at most ``--arm-tries`` times, until refused) to provoke a
-refusal; REQUEST_EVENT for the earliest events checks that PX4 takes our REQUEST_EVENT
-frames (a bad CRC would be dropped silently), and for one far ahead that it answers with
-RESPONSE_EVENT_ERROR (checks that message's CRC against a real one); the metadata message
-that did not answer the fetch (COMPONENT_INFORMATION, mostly) is requested once too.
+commands. The test gives this script a /tmp of its own with the working directory, the
+checkout, the PX4 folder and the interpreter mounted back at their own paths (a CI clone may
+live under /tmp); the script refuses to run when its mount namespace is its parent's.
+Builds a runtime copy of the PX4 folder under ``--workdir`` with the harness's
+``Px4Runtime`` (a read-only copy of the folder whose links arrived as plain files works),
+starts ``px4 -i 0`` in its own process group and kills it by PID at the end. Talks to its
+offboard/API link (PX4 sends to UDP 14540, listens on 14580) with the bridge's pieces:
+``MetadataFetch`` (component metadata + MAVLink FTP), ``EventReceiver`` and
+``EventCatalog``. A failure is reported in the RESULT line with the path it concerned and
+the traceback.
+
+ARM is sent as soon as the vehicle is heard (and every 0.5 s, at most ``--arm-tries`` times,
+until refused) to provoke a refusal; REQUEST_EVENT for the earliest events checks that PX4
+takes our REQUEST_EVENT frames (a bad CRC would be dropped silently), and for one far ahead
+that it answers with RESPONSE_EVENT_ERROR (checks that message's CRC against a real one);
+the metadata message that did not answer the fetch (COMPONENT_INFORMATION, mostly) is
+requested once too.
 """
 
 from __future__ import annotations
@@ -25,12 +29,12 @@ import argparse
 import collections
 import json
 import os
-import shutil
 import signal
 import socket
 import subprocess
 import sys
 import time
+import traceback
 from pathlib import Path
 from typing import Any
 
@@ -46,6 +50,8 @@ from shapeform.bridge.mavlink_extra import (  # noqa: E402
 from shapeform.bridge.packets import PacketEncoder, mavlink  # noqa: E402
 from shapeform.bridge.px4_events import EventCatalog  # noqa: E402
 
+from tests.sitl.harness import Px4Runtime  # noqa: E402
+
 PX4_SENDS_TO, PX4_LISTENS_ON = 14540, 14580  # instance 0's offboard/API link
 SYSID, COMPID = 1, 1  # PX4 instance 0
 HOME = {"PX4_HOME_LAT": "47.397742", "PX4_HOME_LON": "8.545594"}
@@ -53,33 +59,14 @@ ARM = mavlink.MAV_CMD_COMPONENT_ARM_DISARM
 UNAVAILABLE = 40_000  # an event sequence far ahead of any boot's
 
 
-def private_tmp(workdir: Path) -> None:
-    """Make /tmp this process's own: ``workdir/tmp``, with ``workdir`` visible as before."""
+def require_private_mounts() -> None:
+    """Refuse to start PX4 unless /tmp is this process's own (its mount namespace is not
+    its parent's): the test's ``private_tmp_prefix`` made it so."""
     if os.readlink("/proc/self/ns/mnt") == os.readlink(f"/proc/{os.getppid()}/ns/mnt"):
         raise RuntimeError(
-            "not in a private mount namespace (run under `unshare -m`): refusing to mount over /tmp"
+            "not in a private mount namespace (run under tests.sitl.netns.private_tmp_prefix):"
+            " refusing to start PX4 with the machine's /tmp"
         )
-    workdir = workdir.resolve()
-    tmp = workdir / "tmp"
-    tmp.mkdir(parents=True, exist_ok=True)
-    if workdir.is_relative_to("/tmp"):
-        inner = tmp / workdir.relative_to("/tmp")
-        inner.mkdir(parents=True, exist_ok=True)
-        subprocess.run(["mount", "--bind", str(workdir), str(inner)], check=True)
-    subprocess.run(["mount", "--rbind", str(tmp), "/tmp"], check=True)
-
-
-def build_runtime(px4: Path, runtime: Path) -> Path:
-    """A writable copy of the PX4 folder with its module links; returns the px4 binary."""
-    (runtime / "bin").mkdir(parents=True, exist_ok=True)
-    for name in ("px4", "px4-alias.sh"):
-        shutil.copy2(px4 / "bin" / name, runtime / "bin" / name)
-    shutil.copytree(px4 / "etc", runtime / "etc", dirs_exist_ok=True)
-    for name in (px4 / "links.txt").read_text().split():
-        link = runtime / "bin" / name
-        if not link.is_symlink():
-            link.symlink_to("px4")
-    return runtime / "bin" / "px4"
 
 
 def start_px4(binary: Path, runtime: Path, workdir: Path) -> subprocess.Popen[bytes]:
@@ -128,9 +115,9 @@ class Tally:
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
     workdir = Path(args.workdir)
-    private_tmp(workdir)
-    binary = build_runtime(Path(args.px4), workdir / "runtime")
-    px4 = start_px4(binary, workdir / "runtime", workdir)
+    require_private_mounts()
+    runtime = Px4Runtime(workdir / "runtime", source=Path(args.px4))
+    px4 = start_px4(runtime.px4, runtime.root, workdir)
     try:
         return talk(args, px4)
     finally:
@@ -316,7 +303,11 @@ def main(argv: list[str] | None = None) -> int:
     try:
         result = run(args)
     except Exception as exc:  # reported, not raised: the test prints it
-        result = {"error": repr(exc)}
+        result = {
+            "error": repr(exc),
+            "path": getattr(exc, "filename", None),
+            "traceback": traceback.format_exc(),
+        }
     print("RESULT " + json.dumps(result), flush=True)
     return 0
 

@@ -2,9 +2,11 @@
 
 Finds PX4 through ``SHAPEFORM_PX4`` (default ``<repo>/../shared/sitl/px4``: ``bin/px4``,
 ``etc/``, ``links.txt``; see its README). ``px4_events_run.py`` boots one instance inside
-private network and mount namespaces (``unshare -n -m``: loopback only, never the host
-network; its own /tmp for PX4's /tmp/px4-sock-N), sends ARM right away, fetches the
-metadata from the vehicle and prints one RESULT line.
+private network and mount namespaces (``unshare -n``: loopback only, never the host network;
+``private_tmp_prefix``: its own /tmp for PX4's /tmp/px4-sock-N, with the working directory,
+the checkout, the PX4 folder and the interpreter kept at their paths, since a CI clone may
+live under /tmp), sends ARM right away, fetches the metadata from the vehicle and prints one
+RESULT line.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ from __future__ import annotations
 import json
 import os
 import subprocess
+import sys
 from collections.abc import Callable
 from pathlib import Path
 
@@ -19,6 +22,7 @@ import pytest
 from shapeform.bridge.mavftp import mavlink_crc32
 
 from tests.helpers import PYTHON, REPO, Child
+from tests.sitl.netns import private_tmp_prefix
 
 PX4 = Path(os.environ.get("SHAPEFORM_PX4", REPO.parent / "shared" / "sitl" / "px4"))
 RUN = Path(__file__).with_name("px4_events_run.py")
@@ -26,6 +30,7 @@ EVENTS_XZ = PX4 / "etc" / "extras" / "all_events.json.xz"
 
 
 NAMESPACES = ["unshare", "-n", "-m", "--propagation", "private"]
+LOOPBACK_UP = ["unshare", "-n", "sh", "-c", 'ip link set lo up && exec "$@"', "sh"]
 
 
 def _netns_ok() -> bool:
@@ -57,12 +62,10 @@ pytestmark = [
 def test_px4_event_texts_from_the_vehicle_and_boot_events_in_words(
     spawn: Callable[..., Child], tmp_path: Path
 ) -> None:
+    keep = [tmp_path, REPO, PX4, Path(sys.prefix), Path(sys.base_prefix)]
     cmd = [
-        *NAMESPACES,
-        "sh",
-        "-c",
-        'ip link set lo up && exec "$@"',
-        "sh",
+        *LOOPBACK_UP,
+        *private_tmp_prefix(tmp_path / "tmp", keep),
         PYTHON,
         str(RUN),
         "--px4",

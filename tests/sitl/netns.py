@@ -48,6 +48,7 @@ __all__ = [
     "reap_stale",
     "NetNamespace",
     "port_bound",
+    "private_tmp_prefix",
 ]
 
 #: Every namespace this harness makes is called ``NAME_PREFIX-<owner pid>-<n>``.
@@ -200,7 +201,7 @@ class NetNamespace:
         """
         if self._closed:
             raise NetNamespaceError(f"{self.name} is closed; cannot start {cmd[0]}")
-        full = [*self.exec_prefix(), *_private_tmp_prefix(private_tmp, keep), *cmd]
+        full = [*self.exec_prefix(), *private_tmp_prefix(private_tmp, keep), *cmd]
         out = open(log, "ab") if log is not None else None  # noqa: SIM115 (closed below)
         try:
             proc = subprocess.Popen(
@@ -281,7 +282,7 @@ class NetNamespace:
         return any(line.split(" ")[0] == self.name for line in _ip("netns", "list").splitlines())
 
 
-def _private_tmp_prefix(private_tmp: Path | None, keep: Sequence[Path]) -> list[str]:
+def private_tmp_prefix(private_tmp: Path | None, keep: Sequence[Path]) -> list[str]:
     """The ``unshare -m`` prefix that gives a command its own /tmp (see the module doc)."""
     if private_tmp is None:
         return []
