@@ -69,6 +69,7 @@ SENDER = "bridge"
 #: Hold reasons published as ``Setpoint.stale`` (zero velocity instead of a command).
 STALE_HOLDS = (HoldReason.NO_COMMAND, HoldReason.STALE, HoldReason.NOT_FLYING, STOPPING)
 _WARN_EVENTS = (
+    "loop-stall",
     "stale-command",
     "no-command",
     "heartbeat-lost",
@@ -160,10 +161,10 @@ class BridgeBus:
         clock: Callable[[], float] = time.monotonic,
         wall_ns: Callable[[], int] = time.time_ns,
         threaded: bool = True,
-        link_figures: Callable[[], dict[str, int]] = dict,
+        link_figures: Callable[[], dict[str, float | int]] = dict,
     ) -> None:
         self.core = core
-        self.link_figures = link_figures  # LinkSet.figures: links open / not open, drops
+        self.link_figures = link_figures  # links open / not open, drops; loop stalls
         self.fleet = fleet
         self.clock = clock
         self.status_period_s = status_period_s

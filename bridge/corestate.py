@@ -65,7 +65,8 @@ class BridgeEvent:
     heartbeat-ok, unknown-sysid, ack, statustext, px4-event, px4-metadata, ekf-origin,
     position-source,
     link-open, link-down, mode, mode-change, armed, disarmed, not-flying, flying,
-    arm-and-fly-progress, arm-and-fly-done, arm-and-fly-warning, arm-and-fly-error.
+    arm-and-fly-progress, arm-and-fly-done, arm-and-fly-warning, arm-and-fly-error,
+    loop-stall (the runner's, ``bridge.loopwatch``).
     """
 
     t: float  # s, core clock

@@ -25,6 +25,7 @@ from shapeform.bridge.config import BridgeConfig
 from shapeform.bridge.core import BridgeCore
 from shapeform.bridge.errors import BridgeConfigError
 from shapeform.bridge.link import LinkSet, TlogWriter, check_urls
+from shapeform.bridge.loopwatch import LoopWatch
 from shapeform.bridge.runner import BridgeRunner
 from shapeform.protocols.bus import Publisher, declare_liveliness, open_session
 from shapeform.protocols.config import BusConfig
@@ -129,6 +130,7 @@ def main(config: BridgeProcessConfig) -> int:
     """
     cfg = config.bridge
     core = BridgeCore(cfg, arm_and_fly=config.arm_and_fly)
+    watch = LoopWatch(clock=config.clock)
     tlog = TlogWriter(config.tlog_path) if config.tlog_path is not None else None
     with (
         stop_on_signals(config.stop),
@@ -151,11 +153,13 @@ def main(config: BridgeProcessConfig) -> int:
             status_period_s=config.status_period_s,
             clock=config.clock,
             wall_ns=config.wall_ns,
-            link_figures=links.figures,
+            link_figures=lambda: {**links.figures(), **watch.figures()},
         ) as glue,
         declare_liveliness(session, config.fleet, SENDER),
     ):
-        runner = BridgeRunner(core, links, tlog=tlog, hooks=glue.hooks(), clock=config.clock)
+        runner = BridgeRunner(
+            core, links, tlog=tlog, hooks=glue.hooks(), clock=config.clock, watch=watch
+        )
         glue.status("starting")
         print(_describe(config, links), flush=True)
         try:

@@ -6,7 +6,9 @@ tells the core each link that opened or failed (``core.on_link``: "link-open" /
 "link-down" events), and hands setpoints, reports and events to the callbacks (where the
 bus glue publishes them). Commands come in through ``core.set_command`` from any thread.
 A link that is not open never stops the loop: ``LinkSet`` retries it and drops (and
-counts) what is written to it meanwhile.
+counts) what is written to it meanwhile. ``bridge.loopwatch.LoopWatch`` times every phase;
+two setpoint batches further apart than ``STALL_S`` are a "loop-stall" event naming where
+the time went.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from dataclasses import dataclass
 from shapeform.bridge.config import BridgeConfig
 from shapeform.bridge.core import BridgeCore, BridgeEvent, SentSetpoint, VehicleReport
 from shapeform.bridge.link import LinkSet, RetryPolicy, TlogWriter
+from shapeform.bridge.loopwatch import LoopWatch
 from shapeform.protocols.lifecycle import StopFlag
 
 __all__ = ["RunnerHooks", "BridgeRunner", "run_bridge"]
@@ -51,12 +54,14 @@ class BridgeRunner:
         tlog: TlogWriter | None = None,
         hooks: RunnerHooks | None = None,
         clock: Callable[[], float] = time.monotonic,
+        watch: LoopWatch | None = None,
     ) -> None:
         self.core = core
         self.links = links
         self.tlog = tlog
         self.hooks = hooks or RunnerHooks()
         self.clock = clock
+        self.watch = watch or LoopWatch(clock=clock)
 
     def run(self, stop: threading.Event | StopFlag, *, duration: float | None = None) -> None:
         """Loop until ``stop`` is set (or ``duration`` s have passed)."""
@@ -65,25 +70,37 @@ class BridgeRunner:
             self.run_once()
 
     def run_once(self) -> None:
-        now = self.clock()
-        out = self.core.step(now)
+        watch = self.watch
+        watch.mark("between")  # the caller's time since the last iteration (Status, ...)
+        out = self.core.step(self.clock())
+        watch.mark("step")
         for packet in out.packets:
             self.links.write(packet.endpoint, packet.data)
+        watch.mark("write")
+        if out.setpoints and (stall := watch.batch_sent()) is not None:
+            self.hooks.on_event(BridgeEvent(stall.at, "loop-stall", None, None, stall.describe()))
         if self.tlog is not None:
             self.tlog.write_all(p.data for p in out.packets)
+        watch.mark("tlog")
         for sent in out.setpoints:
             self.hooks.on_setpoint(sent)
+        watch.mark("publish")
         wait = min(_MAX_WAIT, max(0.0, self.core.next_due(self.clock()) - self.clock()))
-        for url, data in self.links.poll(wait):
+        watch.asked_wait(wait)
+        polled = self.links.poll(wait)
+        watch.mark("poll")
+        for url, data in polled:
             got = self.core.receive(data, self.clock(), endpoint=url)
             if self.tlog is not None:
                 self.tlog.write_all(got.packets)
             for report in got.reports:
                 self.hooks.on_report(report)
+        watch.mark("receive")
         for change in self.links.drain_changes():
             self.core.on_link(change.url, up=change.up, reason=change.reason, now=self.clock())
         for event in self.core.drain_events():
             self.hooks.on_event(event)
+        watch.mark("events")
 
 
 def run_bridge(

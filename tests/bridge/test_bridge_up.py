@@ -24,6 +24,7 @@ from shapeform.protocols.messages import Command, Setpoint
 from shapeform.scenario import load_scenario
 
 from tests.helpers import REPO, Child, free_port, shapeform_cmd
+from tests.latency import LatencyProbe
 
 E1 = REPO / "scenarios" / "paper-e1.toml"
 DURATION = 6.0
@@ -58,12 +59,27 @@ def _unmatched(setpoints: list[Heard], commands: list[tuple[float, float, float]
     return out
 
 
-def _check_stream(sink: MavlinkSink, tap: BusTap, sysid: int, max_speed: float) -> int:
-    """Rate, gaps, fields and values of one agent's stream; returns its non-zero count."""
+def _check_stream(
+    sink: MavlinkSink, tap: BusTap, sysid: int, max_speed: float, *, slack: float, log: str
+) -> int:
+    """Rate, gaps, fields and values of one agent's stream; returns its non-zero count.
+
+    Gaps twice: on the bridge's own clock (each frame's ``time_boot_ms``: the bridge streamed
+    evenly) to MAX_GAP_S, and as this process heard them to MAX_GAP_S plus ``slack``, what
+    this process was itself delayed meanwhile (a LatencyProbe): a sink that was not
+    scheduled is not a bridge that stalled. The bridge's loop-stall lines come with a failure.
+    """
     heard = sink.of("SET_POSITION_TARGET_LOCAL_NED", target=sysid)
     times = [h.t for h in heard]
-    assert rate(times) >= MIN_RATE_HZ and max_gap(times) <= MAX_GAP_S, (
-        f"sysid {sysid}: {rate(times):.1f} Hz, longest gap {max_gap(times):.3f} s"
+    sent = [h.msg.time_boot_ms / 1000.0 for h in heard]
+    stalls = [line for line in log.splitlines() if "loop-stall" in line]
+    assert rate(times) >= MIN_RATE_HZ and max_gap(sent) <= MAX_GAP_S, (
+        f"sysid {sysid}: {rate(times):.1f} Hz, longest gap {max_gap(sent):.3f} s as sent, "
+        f"{max_gap(times):.3f} s as heard; the bridge's loop stalls: {stalls}"
+    )
+    assert max_gap(times) <= MAX_GAP_S + slack, (
+        f"sysid {sysid}: longest gap heard {max_gap(times):.3f} s, {max_gap(sent):.3f} s as "
+        f"sent; this process was delayed up to {slack:.3f} s"
     )
     for h in heard:
         m = h.msg
@@ -115,7 +131,7 @@ def test_up_streams_every_agent_command_over_mavlink(
 ) -> None:
     scenario = load_scenario(E1, overrides={"mode": "realtime", "duration": DURATION})
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    with MavlinkSink(vehicles=tuple(range(1, scenario.n + 1))) as sink:
+    with LatencyProbe() as probe, MavlinkSink(vehicles=tuple(range(1, scenario.n + 1))) as sink:
         child = spawn(
             shapeform_cmd(
                 "up",
@@ -144,7 +160,12 @@ def test_up_streams_every_agent_command_over_mavlink(
     assert sink.bad_data == 0 and sink.heard
     assert all(h.raw[0] == 0xFD for h in sink.heard), "every frame is MAVLink 2"
     max_speed = scenario.control.law.max_speed
-    nonzero = {i: _check_stream(sink, tap, i, max_speed) for i in range(1, scenario.n + 1)}
+    log = (tmp_path / "logs" / "bridge.log").read_text(encoding="utf-8")
+    slack = probe.slack()
+    nonzero = {
+        i: _check_stream(sink, tap, i, max_speed, slack=slack, log=log)
+        for i in range(1, scenario.n + 1)
+    }
     assert all(count >= MIN_RATE_HZ * DURATION / 2 for count in nonzero.values()), nonzero
 
     beats = sink.of("HEARTBEAT")

@@ -20,6 +20,7 @@ from tests.helpers import Child, spawn
 
 __all__ = [
     "RUN_TIMEOUT_S",
+    "STALL_S",
     "FAKE",
     "fake_autopilot",
     "wait_finished",
@@ -32,6 +33,10 @@ __all__ = [
 ]
 
 RUN_TIMEOUT_S = 150.0
+#: With a progress count, a wait fails after this long without progress (not in all).
+STALL_S = 90.0
+#: The bus watcher's own lifetime: long enough for any wait bounded by progress.
+WATCH_LIFETIME_S = 600.0
 FAKE = "fake-autopilot"  # not a shapeform service: its exit code is not checked
 PROBE = Path(__file__).parent / "bus_probe.py"
 
@@ -55,10 +60,21 @@ def fake_autopilot(path: Path, n: int) -> Path:
 
 
 def wait_finished(
-    compose: Compose, finishers: Sequence[str], *, timeout: float = RUN_TIMEOUT_S
+    compose: Compose,
+    finishers: Sequence[str],
+    *,
+    timeout: float = RUN_TIMEOUT_S,
+    progress: Callable[[], int] | None = None,
 ) -> dict[str, Any]:
-    """Wait until every one of ``finishers`` has exited with code 0 (the others run on)."""
-    deadline = time.monotonic() + timeout
+    """Wait until every one of ``finishers`` has exited with code 0 (the others run on).
+
+    Bounded by ``timeout`` s in all, or, given ``progress`` (a count that grows while the
+    fleet runs, such as the watcher's lines), by ``STALL_S`` s without growth: a loaded
+    machine runs the fleet slower (a docker start took 12 s on one), not forever.
+    """
+    window = timeout if progress is None else STALL_S
+    last = None if progress is None else progress()
+    deadline = time.monotonic() + window
     while True:
         infos = compose.containers()
         states = {name: infos[name]["State"] for name in finishers if name in infos}
@@ -66,9 +82,12 @@ def wait_finished(
             codes = {name: s["ExitCode"] for name, s in states.items()}
             assert set(codes.values()) == {0}, f"{codes}\n{compose.logs()[-4000:]}"
             return infos
+        if progress is not None and (now := progress()) != last:
+            last, deadline = now, time.monotonic() + window
         if time.monotonic() > deadline:
+            what = "in" if progress is None else "with no progress for"
             raise AssertionError(
-                f"not finished in {timeout} s: { {n: s['Status'] for n, s in states.items()} }\n"
+                f"not finished {what} {window} s: { {n: s['Status'] for n, s in states.items()} }\n"
                 f"{compose.logs()[-6000:]}"
             )
         time.sleep(0.5)
@@ -108,8 +127,8 @@ def timeline(events: EventStream, project: str) -> dict[str, dict[str, list[Any]
 def watch(engine: Engine, network: str, fleet: str) -> Child:
     """The bus watcher (bus_probe.py) in a one-off container on the compose network."""
     argv = [str(DOCKER), "run", "--rm", "--network", network, "-v", f"{PROBE}:/probe.py:ro"]
-    argv += ["--entrypoint", "python", IMAGE, "/probe.py", fleet, "100", str(RUN_TIMEOUT_S)]
-    child = spawn(argv, timeout=RUN_TIMEOUT_S + 30, env=engine.env)
+    argv += ["--entrypoint", "python", IMAGE, "/probe.py", fleet, "100", str(WATCH_LIFETIME_S)]
+    child = spawn(argv, timeout=WATCH_LIFETIME_S + 30, env=engine.env)
     child.wait_for_line("^listening$", timeout=60)
     return child
 

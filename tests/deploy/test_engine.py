@@ -17,9 +17,9 @@ docker.io, dockerd refusing to start) every test here is skipped with the reason
 
 from __future__ import annotations
 
-import functools
 import json
 import re
+import shutil
 import subprocess
 import sys
 import time
@@ -42,7 +42,7 @@ from tests.deploy.standins import (
     cache_dir,
     offline_line,
 )
-from tests.helpers import PYTHON, REPO, wait_until
+from tests.helpers import REPO, wait_until
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]
 
@@ -134,34 +134,39 @@ def _check_start_order(line: dict[str, dict[str, list[Any]]]) -> dict[str, float
     return {k: round(v, 2) for k, v in figures.items()}
 
 
-def _cli_json(*argv: str) -> tuple[int, dict[str, Any]]:
-    result = subprocess.run(
-        [PYTHON, "-m", "shapeform", *argv, "--json"],
-        capture_output=True,
-        text=True,
-        timeout=180,
-        cwd=REPO,
-    )
+def _parse_json(what: str, result: subprocess.CompletedProcess[str]) -> dict[str, Any]:
     try:
-        return result.returncode, json.loads(result.stdout)
+        out: dict[str, Any] = json.loads(result.stdout)
     except ValueError as exc:
-        raise AssertionError(f"shapeform {argv} -> {result.returncode}: {result.stderr}") from exc
+        raise AssertionError(f"{what} -> {result.returncode}: {result.stderr}") from exc
+    return out
 
 
-@functools.cache
-def _euler(scenario: str) -> dict[str, Any]:
-    return _cli_json("simulate", scenario, "--integrator", "euler")[1]
+def _in_image(engine: Engine, data: Path, *argv: str) -> dict[str, Any]:
+    """``shapeform ARGV --json`` in a one-off container of the fleet's image, ``data``
+    mounted read-only at /data: the reference is computed in the containers' numeric
+    environment. Host and image may pick different OpenBLAS kernels (a host that sets
+    ``OPENBLAS_CORETYPE`` differed from the containers in the 17th digit), so "every digit"
+    holds within one environment, not across them."""
+    data.chmod(0o755)  # the image runs as uid 10001
+    for path in data.iterdir():
+        path.chmod(0o644)
+    args = ["run", "--rm", "--network", "none", "-v", f"{data}:/data:ro", IMAGE, *argv, "--json"]
+    return _parse_json(f"shapeform {argv} in the image", engine.docker(*args, check=False))
 
 
 def _mcap_equals_euler(
     engine: Engine, compose: Compose, scenario: Path, dest: Path
 ) -> dict[str, Any]:
-    """Copy the MCAP out, ``analyze`` it, and compare with ``simulate --integrator euler``."""
+    """Copy the MCAP out, ``analyze`` it and ``simulate --integrator euler`` the scenario, both
+    in the image, and compare them to every digit."""
+    data = dest / "reference"
+    data.mkdir(parents=True)
     recorder = compose.container("recorder")
-    engine.docker("cp", f"{recorder}:/runs/run.mcap", str(dest))
-    code, analyzed = _cli_json("analyze", str(dest))
-    assert code == 0, analyzed
-    euler = _euler(str(scenario))
+    engine.docker("cp", f"{recorder}:/runs/run.mcap", str(data / "run.mcap"))
+    shutil.copyfile(scenario, data / scenario.name)
+    analyzed = _in_image(engine, data, "analyze", "/data/run.mcap")
+    euler = _in_image(engine, data, "simulate", f"/data/{scenario.name}", "--integrator", "euler")
     assert analyzed["converged"] and euler["converged"], (analyzed, euler)
     assert analyzed["missing_states"] == 0 and not analyzed["truncated"], analyzed
     assert analyzed["gaps"]["missing"] == 0, analyzed["gaps"]  # no seq skipped on any key
@@ -213,7 +218,7 @@ def test_compose_up_converges_equals_euler_and_stops(
         FIGURES["base"]["stop_s"] = round(ec.stop(compose), 2)
         order = _check_start_order(ec.timeline(events, project))
         FIGURES["base"]["order_s"] = order
-        analyzed = _mcap_equals_euler(engine, compose, E1, tmp_path / "run.mcap")
+        analyzed = _mcap_equals_euler(engine, compose, E1, tmp_path)
         FIGURES["base"]["analyze"] = _summary(analyzed)
     finally:
         events.child.close()
@@ -303,7 +308,7 @@ def test_secured_variant_converges_refuses_a_wrong_password_and_leaks_none(
         seen = compose.logs() + json.dumps(list(compose.containers().values()))
         leaked = [user for user, pw in passwords.items() if pw in seen]
         assert leaked == [], f"passwords of {leaked} appear in the logs or docker inspect"
-        analyzed = _mcap_equals_euler(engine, compose, E1, tmp_path / "run.mcap")
+        analyzed = _mcap_equals_euler(engine, compose, E1, tmp_path)
         FIGURES["secure"] = {
             "run_s": run_s,
             "wrong_password": refused.stderr.strip().splitlines()[-1:],
@@ -373,11 +378,11 @@ def test_agent_killed_restarts_container_killed_holds_until_started(
         mark = len(watch.stdout_lines)
         figures["after_start"] = ec.seen(watch, "tick 0", after=mark)
         figures["start_to_tick_s"] = round(time.monotonic() - start_at, 2)
-        ec.wait_finished(compose, FINISHERS)
+        ec.wait_finished(compose, FINISHERS, progress=lambda: len(watch.stdout_lines))
         ec.seen(watch, "done")
         ec.stop(compose)
         figures.update(_kill_figures(events))
-        analyzed = _mcap_equals_euler(engine, compose, scenario, tmp_path / "run.mcap")
+        analyzed = _mcap_equals_euler(engine, compose, scenario, tmp_path)
         figures["analyze"] = _summary(analyzed)
         figures["coordinator_log"] = compose.logs("coordinator").strip().splitlines()[-12:]
     finally:
