@@ -68,6 +68,8 @@ __all__ = [
 SENDER = "bridge"
 #: Hold reasons published as ``Setpoint.stale`` (zero velocity instead of a command).
 STALE_HOLDS = (HoldReason.NO_COMMAND, HoldReason.STALE, HoldReason.NOT_FLYING, STOPPING)
+#: How often the loop looks for changed flight states to publish (s).
+FLIGHT_CHECK_S = 0.1
 _WARN_EVENTS = (
     "loop-stall",
     "stale-command",
@@ -179,6 +181,7 @@ class BridgeBus:
         self._lost: dict[int, str] = {}  # agent -> heartbeat-lost message
         self._flights: dict[int, FlightReport] = {}  # last published per agent
         self._next_status = clock()
+        self._next_flights = clock()
         self._status_key = bridge_status_key(fleet)
         self._sub = session.declare_subscriber(
             all_agents_wildcard(fleet, "cmd"),
@@ -255,11 +258,15 @@ class BridgeBus:
         return "running", None
 
     def maybe_status(self) -> None:
-        """Each changed FlightStatus now; every ``status_period_s`` all of them and the
-        Status (counters, rejects)."""
+        """Each changed FlightStatus (looked for every ``FLIGHT_CHECK_S``, not on every
+        loop iteration: building every vehicle's report cost a fifth of the loop's CPU at
+        200 vehicles, benchmarks/bridge_gaps.py); every ``status_period_s`` all of them and
+        the Status (counters, rejects)."""
         now = self.clock()
         periodic = now >= self._next_status
-        self.publish_flights(every=periodic)
+        if periodic or now >= self._next_flights:
+            self._next_flights = now + FLIGHT_CHECK_S
+            self.publish_flights(every=periodic)
         if not periodic:
             return
         self._next_status = now + self.status_period_s

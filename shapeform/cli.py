@@ -18,6 +18,7 @@ import os
 import signal
 import sys
 
+from shapeform import logs
 from shapeform.errors import ShapeformError
 
 __all__ = [
@@ -128,6 +129,7 @@ def main(argv: list[str] | None = None) -> int:
     first = words[0] if words else None
     _dump_stacks_on_signal()
     yield_cpu(first)
+    logs.configure(background=argv is None)  # a process: stderr never blocks a log call
     parser = build_parser(only=first if first in COMMAND_MODULES else None)
     args = parser.parse_args(words)
     try:

@@ -31,6 +31,7 @@ from typing import Protocol, TextIO
 
 from shapeform.cli import DUMP_SIGNAL
 from shapeform.errors import ShapeformError
+from shapeform.terminal import TerminalWriter
 
 
 class _Stop(Protocol):
@@ -140,22 +141,26 @@ class Child:
 class Launcher:
     """Runs a list of ChildSpecs; merges their logs; stops them by PID.
 
-    ``out`` is the merged log stream (default stderr); ``before_line`` is called before
-    each merged line is written (the progress line uses it to clear itself).
+    ``out`` is the merged log stream (default stderr), written through a
+    :class:`shapeform.terminal.TerminalWriter` (pass one to share it with the progress
+    line): a terminal that stops taking lines never stops the log pumps, so no child ever
+    blocks on a full pipe. ``before_line`` is called before each merged line is queued (the
+    progress line uses it to clear itself).
     """
 
     def __init__(
         self,
         run_dir: Path,
         *,
-        out: TextIO | None = None,
+        out: TextIO | TerminalWriter | None = None,
         grace_s: float = 5.0,
         before_line: Callable[[], None] | None = None,
     ) -> None:
         self.run_dir = Path(run_dir)
         self.log_dir = self.run_dir / "logs"
         self.log_dir.mkdir(parents=True, exist_ok=True)
-        self.out = out if out is not None else sys.stderr
+        stream = out if out is not None else sys.stderr
+        self.out = stream if isinstance(stream, TerminalWriter) else TerminalWriter(stream)
         self.grace_s = grace_s
         self.before_line = before_line
         self.children: list[Child] = []
@@ -183,7 +188,6 @@ class Launcher:
             if self.before_line is not None:
                 self.before_line()
             self.out.write(text + "\n")
-            self.out.flush()
 
     def note(self, line: str) -> None:
         """A launcher line in the merged log."""
@@ -319,6 +323,7 @@ class Launcher:
             for f in self._files.values():
                 f.close()
             self._merged.close()
+        self.out.flush()
 
     def __enter__(self) -> Launcher:
         return self

@@ -7,6 +7,7 @@ from contextlib import contextmanager
 from typing import Any, TextIO
 
 from shapeform.protocols.lifecycle import StopFlag, stop_on_signals
+from shapeform.terminal import TerminalWriter
 
 __all__ = ["Progress", "format_progress"]
 
@@ -25,11 +26,13 @@ def format_progress(p: dict[str, Any]) -> str:
 
 
 class Progress:
-    """One self-overwriting line on ``stream`` when it is a TTY; nothing otherwise."""
+    """One self-overwriting line on ``stream`` when it is a TTY; nothing otherwise. Written
+    through a :class:`TerminalWriter` (give the launcher the same one: one order of lines),
+    so a paused terminal never blocks the caller."""
 
-    def __init__(self, stream: TextIO) -> None:
-        self.stream = stream
-        self.enabled = bool(getattr(stream, "isatty", lambda: False)())
+    def __init__(self, stream: TextIO | TerminalWriter) -> None:
+        self.stream = stream if isinstance(stream, TerminalWriter) else TerminalWriter(stream)
+        self.enabled = self.stream.isatty()
         self.stop = StopFlag()
         self._shown = False
 
@@ -42,11 +45,9 @@ class Progress:
     def show(self, p: dict[str, Any]) -> None:
         if self.enabled:
             self.stream.write("\r" + format_progress(p)[:200] + "\033[K")
-            self.stream.flush()
             self._shown = True
 
     def clear(self) -> None:
         if self.enabled and self._shown:
             self.stream.write("\r\033[K")
-            self.stream.flush()
             self._shown = False

@@ -52,11 +52,12 @@ class Fleet:
 
     def __init__(self, plan: UpPlan, spec: ScenarioSpec, *, echo: bool = False) -> None:
         from shapeform.progress import Progress
+        from shapeform.terminal import TerminalWriter
 
         self.plan, self.spec, self.run_dir = plan, spec, plan.run_dir
         # _Discard is a TextIOBase, not typing.TextIO: the launcher only writes and flushes
         self._out: TextIO = sys.stderr if echo else _Discard()  # type: ignore[assignment]
-        self._progress: Progress = Progress(self._out)
+        self._progress: Progress = Progress(TerminalWriter(self._out))
         self._launcher: Launcher | None = None
         self._observer: Observer | None = None
         self._waited = False
@@ -75,7 +76,7 @@ class Fleet:
             self._launcher = stack.enter_context(
                 Launcher(
                     self.run_dir,
-                    out=self._out,
+                    out=self._progress.stream,
                     grace_s=self.plan.grace,
                     before_line=self._progress.clear,
                 )

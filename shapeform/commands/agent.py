@@ -4,7 +4,6 @@
 from __future__ import annotations
 
 import argparse
-import logging
 import re
 
 from shapeform.agent.process import AgentConfig, main, main_hosted
@@ -18,14 +17,9 @@ from shapeform.commands.common import (
 from shapeform.commands.scenario_args import add_scenario_args, fail, scenario_from_args
 from shapeform.errors import ShapeformError, UsageError
 
-__all__ = ["register", "run", "configure_logging", "parse_agent_ids", "group_name"]
+__all__ = ["register", "run", "parse_agent_ids", "group_name"]
 
 _ITEM = re.compile(r"^\s*(\d+)\s*(?:-\s*(\d+)\s*)?$")
-
-
-def configure_logging() -> None:
-    """One line per record on stderr: level and message (the launcher adds the prefix)."""
-    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(message)s")
 
 
 def parse_agent_ids(text: str, *, n: int, scenario: str) -> tuple[int, ...]:
@@ -79,7 +73,6 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    configure_logging()
     scenario = scenario_from_args(args)
     ids = parse_agent_ids(str(args.agent_id), n=scenario.n, scenario=scenario.name)
     sender = group_name(ids)

@@ -10,7 +10,6 @@ without opening a link or a session. ``bridge_specs`` is the launcher's child sp
 from __future__ import annotations
 
 import argparse
-import logging
 import sys
 from pathlib import Path
 
@@ -91,7 +90,6 @@ def run(args: argparse.Namespace) -> int:
     """0 on a clean stop (or a passed ``--check``), 2 on bad arguments or a MAVLink
     connection string that can never work, 1 when the bus cannot be opened (a link that
     is refused, drops or does not resolve is retried inside the bridge, never an exit)."""
-    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(message)s")
     config = config_from_args(args)
     config.bus.to_zenoh_config()
     if args.check:

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 
-from shapeform.commands.agent import configure_logging
 from shapeform.commands.check import add_check_arg, run_check
 from shapeform.commands.common import (
     add_bus_args,
@@ -28,7 +27,6 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    configure_logging()
     scenario = scenario_from_args(args)
     if scenario.control.coordination == "consensus":  # issue 17: nothing to coordinate
         return fail(

@@ -8,7 +8,6 @@
 from __future__ import annotations
 
 import argparse
-import logging
 import math
 
 from shapeform.commands.check import add_check_arg, run_check
@@ -87,7 +86,6 @@ def config_from_args(args: argparse.Namespace) -> LocalizerConfig:
 
 def run(args: argparse.Namespace) -> int:
     """0 on a clean stop (or a passed ``--check``), 2 on bad arguments or scenario."""
-    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(message)s")
     config = config_from_args(args)
     config.bus.to_zenoh_config()
     if args.check:

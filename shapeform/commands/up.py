@@ -51,6 +51,7 @@ from shapeform.report import format_metrics
 from shapeform.scenario import Scenario
 from shapeform.scenario.law import law_for
 from shapeform.secure import LAUNCHER_USER, SecureRun, prepare_secure
+from shapeform.terminal import TerminalWriter
 from shapeform.tls import TlsRun, prepare_tls, tls_endpoint
 from shapeform.viewer.endpoint import parse_endpoint
 
@@ -521,10 +522,11 @@ def wait_up(plan: UpPlan, launcher: Launcher, observer: Observer, progress: Prog
 def run(args: argparse.Namespace) -> int:
     plan = plan_up(args)
     run_dir, scenario = plan.run_dir, plan.scenario
-    progress = Progress(sys.stderr)
+    terminal = TerminalWriter(sys.stderr)  # the progress line and the children's lines
+    progress = Progress(terminal)
     with (
         progress.signals(),
-        Launcher(run_dir, grace_s=plan.grace, before_line=progress.clear) as launcher,
+        Launcher(run_dir, out=terminal, grace_s=plan.grace, before_line=progress.clear) as launcher,
     ):
         try:
             with started(plan, launcher, stop=progress.stop) as observer:
