@@ -2,7 +2,8 @@
 
 DESIGN.md §1: ``Sbar_k`` is the desired squared length of edge ``k`` (any scale). A
 geometry has the shape when ``r = s Sbar`` for some ``s > 0``. For ``n >= 4`` equal edge
-lengths do not imply similarity (flipped realisations), hence :func:`similarity_error`.
+lengths do not imply similarity (flipped realisations), hence :func:`similarity_error`;
+:func:`fit_similar` gives the nearest similar copy and each agent's distance from it.
 """
 
 from __future__ import annotations
@@ -19,6 +20,8 @@ __all__ = [
     "realize_shape",
     "similarity_error",
     "Similarity",
+    "fit_similar",
+    "SimilarFit",
 ]
 
 #: Relative tolerance on the smaller singular value of centred points for collinearity.
@@ -94,6 +97,18 @@ class Similarity:
     mirrored: bool
 
 
+def _procrustes_fit(zc: np.ndarray, pc: np.ndarray, *, reflect: bool) -> np.ndarray:
+    """The similar copy ``s pc Q`` (centred) nearest ``zc`` in least squares: Q the best
+    rotation (a reflection first with ``reflect``), s the best scale (Kabsch/Umeyama)."""
+    p = pc * np.array([1.0, -1.0]) if reflect else pc
+    u, _, vt = np.linalg.svd(p.T @ zc)
+    d = np.sign(np.linalg.det(u @ vt)) or 1.0
+    q = u @ np.diag([1.0, d]) @ vt
+    rotated = p @ q
+    scale = float(np.sum(rotated * zc) / np.sum(p**2))
+    return scale * rotated
+
+
 def _procrustes(zc: np.ndarray, pc: np.ndarray, *, reflect: bool) -> float:
     # Best scale + rotation (or reflection) Q, s minimising |zc - s pc Q|; error relative to |zc|.
     p = pc * np.array([1.0, -1.0]) if reflect else pc
@@ -118,3 +133,45 @@ def similarity_error(z: np.ndarray, points: np.ndarray) -> Similarity:
     if mirror < direct - MIRROR_MARGIN:
         return Similarity(error=mirror, mirrored=True)
     return Similarity(error=direct, mirrored=False)
+
+
+@dataclass(frozen=True)
+class SimilarFit:
+    """The similar copy of a shape nearest a geometry, and each agent's distance from it."""
+
+    positions: np.ndarray  # (n, 2): the fitted copy, in the geometry's frame and units
+    deviation: np.ndarray  # (n,): |z_i - positions_i|, in the geometry's units (m)
+    mirrored: bool  # the copy is a mirror image of the shape (as in ``similarity_error``)
+
+    @property
+    def max_deviation(self) -> float:
+        """The largest distance of any agent from the fitted copy (m for vehicles)."""
+        return float(self.deviation.max())
+
+
+def fit_similar(z: np.ndarray, points: np.ndarray) -> SimilarFit:
+    """The best-fitting similar copy of ``points`` (n, 2) to ``z`` (n, 2), in z's units.
+
+    Least squares over scale, rotation and translation (a mirror image when it fits better
+    by ``MIRROR_MARGIN``, as :func:`similarity_error` decides): the tolerance of a formation
+    in metres, where the relative shape error means little (GPS, a few cm of wander).
+
+    Parameters
+    ----------
+    z : (n, 2) array
+        The geometry (positions, m for vehicles).
+    points : (n, 2) array
+        The desired shape, at any scale and pose.
+
+    Returns
+    -------
+    SimilarFit
+        The fitted copy, each agent's distance from it, and whether it is mirrored.
+    """
+    z = np.asarray(z, dtype=float)
+    centre = z.mean(axis=0)
+    zc = z - centre
+    pc = np.asarray(points, dtype=float) - np.mean(points, axis=0)
+    mirrored = similarity_error(z, points).mirrored
+    fitted = _procrustes_fit(zc, pc, reflect=mirrored) + centre
+    return SimilarFit(fitted, np.linalg.norm(z - fitted, axis=1), mirrored)
