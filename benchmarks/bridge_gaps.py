@@ -12,13 +12,15 @@ bridge's own "loop-stall" lines (``bridge.loopwatch``) are counted and the first
 
 Loads: ``quiet`` (nothing else), ``cpu`` (2 x cores busy-looping processes at the same
 priority: the bridge's share of a core is ~1/5 on this machine), ``cpu-nice`` (the same
-load at ``nice 10``, as a companion computer would run its other work below the bridge).
+load at ``nice 10``, as a companion computer would run its other work below the bridge),
+``stderr-unread`` (no CPU load; the bridge's stderr is a pipe nobody reads: a paused terminal,
+a stalled SSH session).
 Variants of the bridge, to compare in one run: ``--variant NAME=K=V,...`` runs it with those
 environment variables, and ``PYTHON=/path/to/python`` runs it with another interpreter (a
 venv of another checkout: the code before a change, measured beside the code after it).
 
 Usage: ``.venv/bin/python benchmarks/bridge_gaps.py [--sizes 4,50,200] [--loads quiet,cpu]
-[--seconds 20] [--variant base=] [--json]``.
+[--seconds 20] [--variant base=] [--json] [--write]``; ``--write`` makes docs/BRIDGE_GAPS.md.
 """
 
 from __future__ import annotations
@@ -50,7 +52,7 @@ from shapeform.scenario import load_scenario
 
 __all__ = ["LOADS", "measure", "main"]
 
-LOADS = ("quiet", "cpu", "cpu-nice")
+LOADS = ("quiet", "cpu", "cpu-nice", "stderr-unread")
 COMMAND_HZ = 20.0
 WARMUP_S = 3.0  # after "bridge ready": links open, vehicles announced, commands flowing
 SINK = Path(__file__).with_name("bridge_sink.py")
@@ -60,7 +62,7 @@ BURN = "while True: pass"
 @contextmanager
 def _load(kind: str, procs: list[subprocess.Popen[bytes]]) -> Iterator[int]:
     """Start the load's busy processes (none for "quiet"); yields how many."""
-    count = 0 if kind == "quiet" else 2 * (os.cpu_count() or 1)
+    count = 2 * (os.cpu_count() or 1) if kind.startswith("cpu") else 0
     prefix = ["nice", "-n", "10"] if kind == "cpu-nice" else []
     for _ in range(count):
         procs.append(subprocess.Popen([*prefix, sys.executable, "-c", BURN]))
@@ -110,9 +112,9 @@ def measure(
     seconds: float,
     env: dict[str, str],
     workdir: Path,
-    stderr_blocked: bool = False,
 ) -> dict[str, Any]:
     """One run: the worst and p99 gaps over every sysid, the bridge's stalls and CPU."""
+    stderr_blocked = load == "stderr-unread"
     scenario_path = runtime.write_scenario(workdir, n, duration=seconds, mode="realtime")
     scenario = load_scenario(scenario_path)
     out_file, log_file = workdir / f"sink-{n}-{load}.json", workdir / f"bridge-{n}-{load}.log"
@@ -166,7 +168,7 @@ def measure(
         s, h = _gaps([(float(t), int(ms)) for t, ms in pairs], since)
         sent_gaps += s
         heard_gaps += h
-    stalls = _stall_lines(log_file)
+    stalls = None if stderr_blocked else _stall_lines(log_file)
     return {
         "n": n,
         "load": load,
@@ -175,31 +177,96 @@ def measure(
         "load1": load1,
         "vehicles_heard": len(result["setpoints"]),
         "setpoints_per_s": round(len(heard_gaps) / seconds, 1),
-        "worst_gap_sent_ms": round(1e3 * max(sent_gaps, default=float("nan")), 1),
-        "p99_gap_sent_ms": round(1e3 * _quantile(sent_gaps, 0.99), 1),
-        "worst_gap_heard_ms": round(1e3 * max(heard_gaps, default=float("nan")), 1),
-        "p99_gap_heard_ms": round(1e3 * _quantile(heard_gaps, 0.99), 1),
+        # None: fewer than two setpoints in the window, the gap is the whole window or more
+        "worst_gap_sent_ms": _ms(max(sent_gaps, default=None)),
+        "p99_gap_sent_ms": _ms(_quantile(sent_gaps, 0.99)),
+        "worst_gap_heard_ms": _ms(max(heard_gaps, default=None)),
+        "p99_gap_heard_ms": _ms(_quantile(heard_gaps, 0.99)),
         "gaps_over_500ms": sum(g > 0.5 for g in sent_gaps),
         "bridge_cpu_per_s": round(
             (cpu1.get(bridge.pid, 0.0) - cpu0.get(bridge.pid, 0.0)) / seconds, 3
         ),
         "commands_per_s": round(sent[0] / (seconds + WARMUP_S), 1),
         "stopped_on_sigterm": stop_code is not None,
-        "loop_stalls": len(stalls),
+        "loop_stalls": None if stalls is None else len(stalls),  # None: stderr not read
         "first_stall": stalls[0] if stalls else None,
     }
 
 
-def _quantile(values: list[float], q: float) -> float:
+def _quantile(values: list[float], q: float) -> float | None:
     if len(values) < 2:
-        return float("nan")
+        return None
     return statistics.quantiles(values, n=1000)[int(q * 1000) - 1]
+
+
+def _ms(seconds: float | None) -> float | None:
+    return None if seconds is None else round(1e3 * seconds, 1)
+
+
+def _cell(ms: float | None, window_s: float) -> str:
+    return f">= {window_s:g} s (none sent)" if ms is None else f"{ms:g} ms"
 
 
 def _variant(text: str) -> tuple[str, dict[str, str]]:
     name, _, env = text.partition("=")
     pairs = [kv.split("=", 1) for kv in env.replace(";", ",").split(",") if kv]
     return name, {k: v for k, v in pairs}
+
+
+def _commit(env: dict[str, str]) -> str:
+    """The commit the variant's bridge runs (the checkout of its interpreter's venv)."""
+    checkout = Path(env["PYTHON"]).parents[2] if "PYTHON" in env else perf_common.HERE.parent
+    done = subprocess.run(
+        ["git", "-C", str(checkout), "describe", "--always", "--dirty"],
+        capture_output=True,
+        text=True,
+    )
+    return done.stdout.strip() or "unknown"
+
+
+def write_page(rows: list[dict[str, Any]], commits: dict[str, str], argv: list[str]) -> None:
+    """docs/BRIDGE_GAPS.md (a table per fleet size) and docs/BRIDGE_GAPS.json."""
+    docs = perf_common.HERE.parent / "docs"
+    (docs / "BRIDGE_GAPS.json").write_text(
+        json.dumps({"commits": commits, "rows": rows}, indent=1) + "\n", encoding="utf-8"
+    )
+    lines = [
+        "# The bridge's setpoint stream on a busy machine",
+        "",
+        f"Generated by `benchmarks/bridge_gaps.py {' '.join(argv)}` on "
+        f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, {os.cpu_count()} cores; "
+        "the 1-minute load average of each run is in its row. Do not edit by hand.",
+        "",
+        "A router, the real `shapeform bridge` (one MAVLink link for every sysid, 20 Hz),",
+        "every agent's Command at 20 Hz from one publisher, and the vehicles' end in a process",
+        "of its own. *As sent*: intervals between a vehicle's setpoints on the bridge's own",
+        "clock (`time_boot_ms`); *as heard*: on arrival. PX4 leaves OFFBOARD after 1 s without",
+        "setpoints, ArduPilot stops after 3 s. Loads: `quiet`; `cpu`, 2 x cores busy loops at",
+        "the bridge's priority; `cpu-nice`, the same at nice 10; `stderr-unread`, the bridge's",
+        "stderr a pipe nobody reads (a paused terminal). Variants: "
+        + ", ".join(f"`{name}` = {commit}" for name, commit in commits.items())
+        + ".",
+        "",
+    ]
+    for n in sorted({r["n"] for r in rows}):
+        lines += [
+            f"## {n} vehicles ({20 * n} setpoints/s expected)",
+            "",
+            "| load | variant | setpoints/s | worst as sent | p99 as sent | worst as heard "
+            "| gaps > 0.5 s | bridge CPU | stopped on SIGTERM | load1 |",
+            "|---|---|---|---|---|---|---|---|---|---|",
+        ]
+        for r in (r for r in rows if r["n"] == n):
+            lines.append(
+                f"| {r['load']} | {r['variant']} | {r['setpoints_per_s']:g} "
+                f"| {_cell(r['worst_gap_sent_ms'], r['seconds'])} "
+                f"| {_cell(r['p99_gap_sent_ms'], r['seconds'])} "
+                f"| {_cell(r['worst_gap_heard_ms'], r['seconds'])} | {r['gaps_over_500ms']} "
+                f"| {r['bridge_cpu_per_s']:.2f} | {'yes' if r['stopped_on_sigterm'] else 'NO'} "
+                f"| {r['load1']:g} |"
+            )
+        lines.append("")
+    (docs / "BRIDGE_GAPS.md").write_text("\n".join(lines), encoding="utf-8")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -209,6 +276,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seconds", type=float, default=20.0)
     parser.add_argument("--variant", action="append", default=[], metavar="NAME=K=V,...")
     parser.add_argument("--json", action="store_true")
+    parser.add_argument("--write", action="store_true", help="write docs/BRIDGE_GAPS.md")
     args = parser.parse_args(argv)
     variants = [_variant(v) for v in args.variant] or [("base", {})]
     rows = []
@@ -225,6 +293,9 @@ def main(argv: list[str] | None = None) -> int:
                         print(json.dumps(row), flush=True)
     if args.json:
         print(json.dumps(rows))
+    if args.write:
+        commits = {name: _commit(env) for name, env in variants}
+        write_page(rows, commits, sys.argv[1:] if argv is None else argv)
     return 0
 
 
