@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 from shapeform.bridge.geodetic import GeoPoint, geodetic_to_ned
 from shapeform.formation.metrics import shape_error_series
+from shapeform.formation.shapes import fit_similar, realize_shape
 from shapeform.scenario import Scenario, load_scenario
 
 from tests.helpers import REPO, Child, shapeform_cmd, start_router
@@ -49,6 +50,14 @@ class Flight:
     t: np.ndarray  # s, tick times
     error: np.ndarray  # shape error per tick
     stderr: list[str]
+    deviation_m: np.ndarray  # m per tick: the farthest agent from the nearest similar copy
+
+    def deviation_in_last(self, seconds: float) -> tuple[float, float]:
+        """(median, max) over the last ``seconds`` of the largest distance of any agent from
+        the best-fitting similar copy of the desired shape (``formation.shapes.fit_similar``),
+        in metres: a tolerance that means the same on any formation's size."""
+        tail = self.deviation_m[self.t >= self.t[-1] - seconds]
+        return float(np.median(tail)), float(tail.max())
 
     def error_in_last(self, seconds: float) -> float:
         """The largest shape error over the last ``seconds`` of the run."""
@@ -138,7 +147,14 @@ def finish_up(child: Child, run_dir: Path, scenario_path: Path, *overrides: str)
     trajectory = json.loads((run_dir / "trajectory.json").read_text())
     z = np.array(trajectory["z"])
     err = shape_error_series(z, scenario.graph.edges, scenario.shape_sq)
-    return Flight(code, metrics, run_dir, np.array(trajectory["t"]), err, child.stderr_lines)
+    points = (  # a triangle's realisation is its shape up to a mirror, which the fit allows
+        realize_shape(scenario.shape_sq, scenario.graph.edges, n=scenario.n)
+        if scenario.shape_points is None
+        else np.asarray(scenario.shape_points, dtype=float)
+    )
+    deviation = np.array([fit_similar(zk, points).max_deviation for zk in z])
+    t = np.array(trajectory["t"])
+    return Flight(code, metrics, run_dir, t, err, child.stderr_lines, deviation)
 
 
 def _overrides(args: tuple[str, ...]) -> dict[str, Any]:
