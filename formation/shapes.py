@@ -29,8 +29,7 @@ COLLINEAR_RTOL = 1e-9
 #: A realisation is accepted when every squared length matches to this relative error.
 REALIZE_RTOL = 1e-6
 #: A mirror image is flagged only when it fits better than the direct match by this much
-#: (shapes with a mirror symmetry, e.g. an equilateral triangle, fit both equally; the
-#: error is a square root, so rounding noise of 1e-16 in the residual shows as ~1e-8).
+#: (shapes with a mirror symmetry, e.g. an equilateral triangle, fit both equally).
 MIRROR_MARGIN = 1e-6
 
 
@@ -110,14 +109,12 @@ def _procrustes_fit(zc: np.ndarray, pc: np.ndarray, *, reflect: bool) -> np.ndar
 
 
 def _procrustes(zc: np.ndarray, pc: np.ndarray, *, reflect: bool) -> float:
-    # Best scale + rotation (or reflection) Q, s minimising |zc - s pc Q|; error relative to |zc|.
-    p = pc * np.array([1.0, -1.0]) if reflect else pc
-    a = p.T @ zc
-    u, sv, vt = np.linalg.svd(a)
-    d = np.sign(np.linalg.det(u @ vt)) or 1.0
-    corr = sv[0] + d * sv[1]
-    resid = np.sum(zc**2) - corr**2 / np.sum(p**2)
-    return float(np.sqrt(max(resid, 0.0) / np.sum(zc**2)))
+    """``min |zc - s pc Q| / |zc|`` over scale s and rotation (or reflection) Q, from the
+    fitted copy itself: the shorter form ``|zc|^2 - corr^2 / |pc|^2`` cancels, and its
+    square root turned rounding noise of 1e-16 into errors of 1e-8 (two OpenBLAS kernels
+    disagreed there)."""
+    resid = zc - _procrustes_fit(zc, pc, reflect=reflect)
+    return float(np.sqrt(np.sum(resid**2) / np.sum(zc**2)))
 
 
 def similarity_error(z: np.ndarray, points: np.ndarray) -> Similarity:

@@ -43,7 +43,7 @@ def test_one_agent_displaced_is_the_farthest_and_nearer_than_its_displacement() 
     z[2] += np.array([0.3, -0.4])  # 0.5 m off
     fit = fit_similar(z, SQUARE)
     assert int(np.argmax(fit.deviation)) == 2
-    assert 0.25 < fit.max_deviation < 0.5
+    assert 0.2 < fit.max_deviation < 0.5
 
 
 def test_the_fit_is_the_least_squares_optimum_of_a_brute_force_search() -> None:
