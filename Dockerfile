@@ -42,6 +42,7 @@ RUN python -c "import tomllib; print('\n'.join(tomllib.load(open('pyproject.toml
 # The project itself, with the same pins.
 COPY formation ./formation
 COPY protocols ./protocols
+COPY runtime ./runtime
 COPY scenario ./scenario
 COPY agent ./agent
 COPY coordinator ./coordinator

@@ -1,6 +1,6 @@
 """One agent's run without a coordinator (``[control] coordination = "consensus"``, issue 17).
 
-:class:`ConsensusAgentRun` is the agent's :class:`~protocols.ticking.TickProcess` in consensus
+:class:`ConsensusAgentRun` is the agent's :class:`~runtime.ticking.TickProcess` in consensus
 mode: it hears only its ``G_tri`` neighbours (their State and Consensus rounds), runs
 :class:`agent.consensus_core.ConsensusCore` (the tick of ``formation.consensus``) and
 publishes State / Consensus / Command / Bearing; no process holds every position.
@@ -47,7 +47,6 @@ from shapeform.agent.consensus_realtime import ConsensusRealtime, Ready, Stage
 from shapeform.agent.mavlink_vehicle import open_vehicle
 from shapeform.agent.run import lockstep_reason
 from shapeform.agent.vehicle import make_vehicle
-from shapeform.protocols.bus import Received
 from shapeform.protocols.codec import Inbox, encode
 from shapeform.protocols.keys import (
     agent_sender,
@@ -58,9 +57,10 @@ from shapeform.protocols.keys import (
     state_key,
 )
 from shapeform.protocols.messages import Consensus, Message, State, Status
-from shapeform.protocols.runtime import StatusExtra
-from shapeform.protocols.snapshot import query_messages, reply_all
 from shapeform.protocols.vocabulary import clip_text
+from shapeform.runtime.bus import Received
+from shapeform.runtime.process import StatusExtra
+from shapeform.runtime.snapshot import query_messages, reply_all
 from shapeform.scenario.law import consensus_law
 
 if TYPE_CHECKING:
@@ -72,7 +72,7 @@ __all__ = ["ConsensusAgentRun"]
 class ConsensusAgentRun(ConsensusRealtime):
     """Agent ``config.agent`` in consensus mode (see the module)."""
 
-    log = logging.getLogger("agent")
+    log = logging.getLogger(__name__)
 
     def __init__(self, config: AgentConfig, session: zenoh.Session) -> None:
         super().__init__(config, session)

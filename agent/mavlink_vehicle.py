@@ -29,20 +29,20 @@ from typing import TYPE_CHECKING
 import zenoh
 from shapeform.agent.errors import AgentConfigError, VehicleError
 from shapeform.agent.vehicle import Vehicle, make_vehicle
-from shapeform.protocols.bus import Received, Receiver
 from shapeform.protocols.codec import Inbox
 from shapeform.protocols.keys import flight_key, vehicle_key
-from shapeform.protocols.lifecycle import StopFlag
 from shapeform.protocols.messages import FlightStatus
 from shapeform.protocols.messages import Vehicle as VehicleMessage
 from shapeform.protocols.vocabulary import PositionSource
+from shapeform.runtime.bus import Received, Receiver
+from shapeform.runtime.lifecycle import StopFlag
 
 if TYPE_CHECKING:
     from shapeform.agent.process import AgentConfig
 
 __all__ = ["LOCKSTEP_REFUSAL", "Feedback", "MavlinkVehicle", "check_tick_mode", "open_vehicle"]
 
-_log = logging.getLogger("agent")
+_log = logging.getLogger(__name__)
 _SAY_EVERY_S = 5.0  # while waiting for the vehicle to fly
 
 #: Why a fleet of autopilots cannot run in lockstep.

@@ -6,9 +6,9 @@ Tick ``k``: publish State(k); wait for Gains(k) and every ``G_tri`` neighbour's 
 newest); publish Command(k) = ``u_i(k)``; the vehicle moves ``z_i(k+1) = z_i(k) + dt u_i(k)``.
 Data missing beyond the scenario's ``[bus]`` timeout puts the agent in HOLD (zero
 velocity, a Status with the reason); fresh data resumes it. A (re)starting agent asks the
-coordinator's snapshot where it was (:mod:`protocols.snapshot`). The run is
-:class:`agent.run.AgentRun` on the one process skeleton (:mod:`protocols.runtime`,
-:mod:`protocols.ticking`).
+coordinator's snapshot where it was (:mod:`runtime.snapshot`). The run is
+:class:`agent.run.AgentRun` on the one process skeleton (:mod:`runtime.process`,
+:mod:`runtime.ticking`).
 """
 
 from __future__ import annotations
@@ -19,12 +19,12 @@ from dataclasses import dataclass, field, replace
 from shapeform.agent.errors import AgentConfigError
 from shapeform.agent.mavlink_vehicle import check_tick_mode
 from shapeform.agent.run import AgentRun
-from shapeform.protocols.config import BusConfig
 from shapeform.protocols.keys import agent_sender
-from shapeform.protocols.lifecycle import Clocks, StopFlag
-from shapeform.protocols.runtime import TICK_ZENOH_RUNTIME, Build, serve, serve_many
-from shapeform.protocols.ticking import lockstep_together, realtime_together, timing_problem
 from shapeform.protocols.vocabulary import TickMode
+from shapeform.runtime.config import BusConfig
+from shapeform.runtime.lifecycle import Clocks, StopFlag
+from shapeform.runtime.process import TICK_ZENOH_RUNTIME, Build, serve, serve_many
+from shapeform.runtime.ticking import lockstep_together, realtime_together, timing_problem
 from shapeform.scenario import Scenario
 
 __all__ = ["AgentConfig", "main", "main_hosted"]
@@ -96,9 +96,9 @@ def main(config: AgentConfig) -> int:
 def main_hosted(config: AgentConfig, agents: Sequence[int]) -> int:
     """Run the agents ``agents`` in this one process (issue 20): one Zenoh session for all,
     each agent ``dataclasses.replace(config, agent=i)`` (the same scenario, bus, clocks and
-    StopFlag) with its own run (:func:`protocols.runtime.serve_many`): with a coordinator
-    all on one thread (:func:`protocols.ticking.realtime_together` or
-    :func:`~protocols.ticking.lockstep_together`), in consensus mode each on its own.
+    StopFlag) with its own run (:func:`runtime.process.serve_many`): with a coordinator
+    all on one thread (:func:`runtime.ticking.realtime_together` or
+    :func:`~runtime.ticking.lockstep_together`), in consensus mode each on its own.
     0 only if every agent ended cleanly, else the worst code; one id is :func:`main`."""
     ids = list(agents)
     if not ids or len(set(ids)) != len(ids):

@@ -1,9 +1,9 @@
 """One agent's run on the bus: its subscriptions, messages and tick hooks (DESIGN.md §2).
 
-:class:`AgentRun` is the agent's :class:`~protocols.ticking.TickProcess`: the skeleton runs
+:class:`AgentRun` is the agent's :class:`~runtime.ticking.TickProcess`: the skeleton runs
 the clock, the waits, HOLD and Status; this class feeds :class:`agent.core.AgentCore` from
 the bus, publishes State / Command / Bearing, moves the vehicle, and places it where the
-coordinator's snapshot says it was (:mod:`protocols.snapshot`). :class:`AgentBase` holds what
+coordinator's snapshot says it was (:mod:`runtime.snapshot`). :class:`AgentBase` holds what
 it shares with the consensus agent (``agent.consensus_run``).
 """
 
@@ -19,7 +19,6 @@ from shapeform.agent.core import AgentCore, Inputs, gains_problem
 from shapeform.agent.errors import BearingSensorError
 from shapeform.agent.mavlink_vehicle import open_vehicle
 from shapeform.agent.vehicle import Vehicle, make_vehicle
-from shapeform.protocols.bus import Received
 from shapeform.protocols.codec import Inbox
 from shapeform.protocols.keys import (
     agent_sender,
@@ -30,10 +29,11 @@ from shapeform.protocols.keys import (
     state_key,
 )
 from shapeform.protocols.messages import Bearing, Command, Gains, State
-from shapeform.protocols.runtime import StatusExtra
-from shapeform.protocols.snapshot import Snapshot, query_snapshot
-from shapeform.protocols.ticking import TickProcess
 from shapeform.protocols.vocabulary import TEXT_MAX
+from shapeform.runtime.bus import Received
+from shapeform.runtime.process import StatusExtra
+from shapeform.runtime.snapshot import Snapshot, query_snapshot
+from shapeform.runtime.ticking import TickProcess
 
 if TYPE_CHECKING:
     from shapeform.agent.process import AgentConfig
@@ -164,7 +164,7 @@ class AgentBase(TickProcess[Ready]):
 class AgentRun(AgentBase[Inputs]):
     """One run of agent ``config.agent``: core, vehicle, sensor and their messages."""
 
-    log = logging.getLogger("agent")
+    log = logging.getLogger(__name__)
 
     def __init__(self, config: AgentConfig, session: zenoh.Session) -> None:
         super().__init__(config, session)

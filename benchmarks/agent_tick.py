@@ -47,11 +47,11 @@ from shapeform.agent.run import AgentRun
 from shapeform.coordinator.core import CoordinatorCore
 from shapeform.coordinator.process import CoordinatorConfig
 from shapeform.coordinator.run import CoordinatorRun
-from shapeform.protocols.bus import Receiver
 from shapeform.protocols.codec import Stamper, encode
-from shapeform.protocols.config import BusConfig
 from shapeform.protocols.keys import agent_sender, gains_key, state_key
 from shapeform.protocols.messages import Gains, State
+from shapeform.runtime.bus import Receiver
+from shapeform.runtime.config import BusConfig
 from shapeform.scenario import Scenario, load_scenario
 from shapeform.scenario.law import law_for
 

@@ -42,13 +42,14 @@ from pathlib import Path
 from typing import Any
 
 import perf_common
-import runtime
-from shapeform.protocols.bus import Publisher, open_session
 from shapeform.protocols.codec import Stamper
-from shapeform.protocols.config import BusConfig
 from shapeform.protocols.keys import cmd_key
 from shapeform.protocols.messages import Command
+from shapeform.runtime.bus import Publisher, open_session
+from shapeform.runtime.config import BusConfig
 from shapeform.scenario import load_scenario
+
+import runtime
 
 __all__ = ["LOADS", "measure", "main"]
 

@@ -211,7 +211,7 @@ def page(res: dict[str, Any]) -> str:
         "per control tick, one Consensus message per round; `n x_i` is its estimate of the "
         "sums. The coordinator's run is the Euler run of `formation.simulate` (what lockstep "
         "`up` equals bit for bit); the consensus run is `simulate_consensus` (what lockstep "
-        "`up --coordination consensus` equals bit for bit, tests/runtime/test_consensus_up.py).",
+        "`up --coordination consensus` equals bit for bit, tests/app/test_consensus_up.py).",
         "",
         "## Bundled scenarios",
         "",
@@ -293,7 +293,7 @@ def page(res: dict[str, Any]) -> str:
         "of the previous tick) and what j had moved to it (j's own), so the team's sum of "
         "estimates equals the sum of the local terms again at once. Lockstep stays bit for "
         "bit the in-process run across a SIGKILL and restart "
-        "(tests/runtime/test_consensus_up.py).",
+        "(tests/app/test_consensus_up.py).",
         "* **Loss.** Lockstep: the lost agent's neighbours wait for its State or round and "
         "HOLD after `[bus] stale_s` naming it; their waits hold their own neighbours, so the "
         "whole team stops (as with a lost agent under the coordinator) and resumes when it "

@@ -26,9 +26,10 @@ from typing import Any
 import numpy as np
 import perf_common
 import zenoh
+from shapeform.runtime.bus import open_session
+from shapeform.runtime.config import BusConfig
+
 from runtime import _free_endpoint, _processes, _router, write_scenario
-from shapeform.protocols.bus import open_session
-from shapeform.protocols.config import BusConfig
 
 __all__ = ["zenoh_roundtrip", "bare_zenoh_rss_mb", "startup_s", "main"]
 

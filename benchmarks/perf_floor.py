@@ -24,7 +24,7 @@ Usage: ``.venv/bin/python benchmarks/perf_floor.py [--sizes 10,20,50] [--mode lo
 [--zenoh-runtime SPEC] [--json]`` (``--json``: one object per line); ``--zenoh-runtime``
 sets ``ZENOH_RUNTIME`` for the agents, the coordinator and both floors alike (never for the
 router); without it the floors use the agents' default
-(``protocols.runtime.TICK_ZENOH_RUNTIME``), as the agents do.
+(``runtime.process.TICK_ZENOH_RUNTIME``), as the agents do.
 """
 
 from __future__ import annotations
@@ -45,9 +45,10 @@ from typing import Any
 import msgspec
 import perf_common
 import zenoh
+from shapeform.runtime.bus import open_session
+from shapeform.runtime.config import BusConfig
+
 from runtime import _HEADER, _processes, _router, write_scenario
-from shapeform.protocols.bus import open_session
-from shapeform.protocols.config import BusConfig
 
 __all__ = ["SIZES", "measure", "main"]
 
@@ -134,7 +135,7 @@ def floor_main(spec: dict[str, Any]) -> int:
                 cond.notify()
 
     try:  # the agents' own runtime pools (a tree before issue 20 has none)
-        from shapeform.protocols.runtime import TICK_ZENOH_RUNTIME
+        from shapeform.runtime.process import TICK_ZENOH_RUNTIME
 
         os.environ.setdefault("ZENOH_RUNTIME", TICK_ZENOH_RUNTIME)
     except ImportError:

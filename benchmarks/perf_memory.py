@@ -5,7 +5,7 @@ Starts a realtime run at 20 Hz (router, coordinator, n agents, one process per a
 (the pages only it maps) and its largest mappings by RSS, e.g. Zenoh's shared-memory pool
 (``/dev/shm/*.zenoh``), which is counted in the RSS of every process that maps it.
 ``--shared-memory on`` runs every process with Zenoh's shared memory on (a JSON5 config
-file in ``SHAPEFORM_ZENOH_CONFIG``; off is the default of ``protocols.config.BusConfig``).
+file in ``SHAPEFORM_ZENOH_CONFIG``; off is the default of ``runtime.config.BusConfig``).
 
 Usage: ``.venv/bin/python benchmarks/perf_memory.py [--sizes 20,30] [--shared-memory on]``
 (one JSON object per size).
@@ -24,6 +24,7 @@ from typing import Any
 
 import perf_common
 import psutil
+
 from runtime import _processes, _router, _start, write_scenario
 
 __all__ = ["measure", "main"]

@@ -37,9 +37,10 @@ from typing import Any
 import msgspec
 import perf_common
 import zenoh
+from shapeform.runtime.bus import open_session
+from shapeform.runtime.config import BusConfig
+
 from runtime import _HEADER, _processes, _router, _start, write_scenario
-from shapeform.protocols.bus import open_session
-from shapeform.protocols.config import BusConfig
 
 __all__ = ["RATE_HZ", "SIZES", "WARMUP_TICKS", "run_once", "max_agents", "main"]
 

@@ -2,7 +2,7 @@
 
 A Python router (``shapeform router``, its own process) on a free loopback port; a
 producer process publishing real ``protocols`` State messages (congestion control
-BLOCK, as ``protocols.bus.Publisher``) at the requested rate; in the benchmark process a
+BLOCK, as ``runtime.bus.Publisher``) at the requested rate; in the benchmark process a
 Zenoh subscriber on ``shapeform/<fleet>/**`` whose callback hands each sample to the
 recorder exactly as ``recorder.process.SampleSink`` does. The baseline is measured
 independently, in its own run at the same offered rate: the producer with only a process
@@ -30,8 +30,8 @@ from typing import Any
 
 import zenoh
 from shapeform.protocols import codec, keys, messages
-from shapeform.protocols.bus import open_session
-from shapeform.protocols.config import BusConfig
+from shapeform.runtime.bus import open_session
+from shapeform.runtime.config import BusConfig
 
 __all__ = ["ZenohSource", "ZenohReport"]
 

@@ -205,10 +205,10 @@ def scenarios(tmp: Path) -> list[dict[str, Any]]:
 
 
 def security(tmp: Path) -> dict[str, Any]:
-    from shapeform.protocols.bus import open_session
-    from shapeform.protocols.config import BusConfig
-    from shapeform.protocols.errors import BusOpenError
     from shapeform.protocols.keys import cmd_key, gains_key, state_key
+    from shapeform.runtime.bus import open_session
+    from shapeform.runtime.config import BusConfig
+    from shapeform.runtime.errors import BusOpenError
 
     from shapeform.secure import prepare_secure
     from tests.helpers import Child, start_router

@@ -65,11 +65,11 @@ recomputes from the docs/RELIABILITY.json that run wrote (read back from git).
   table's run caught it: the main thread was in `StopFlag.wait` -> `threading.Event.wait`.
   Python had run the SIGTERM handler there, between two bytecodes, while `Condition.wait`
   still held the Event's lock (threading.py, before `_release_save`). The handler's
-  `Event.set` then waited on that same lock for good. Fixed in protocols/lifecycle.py: a
+  `Event.set` then waited on that same lock for good. Fixed in runtime/lifecycle.py: a
   signal handler takes no lock (`StopFlag.request` only writes attributes), and waiters sleep
   on the event in 50 ms slices, so they see a signal's request within one slice. The
   localizer, bridge and router, which were stopped through a bare `threading.Event`, now use
-  `StopFlag` too. tests/protocols/test_lifecycle.py holds that lock and runs the handler: it
+  `StopFlag` too. tests/runtime/test_lifecycle.py holds that lock and runs the handler: it
   deterministically blocks with the old handler and returns with the new one. The table's
   SIGTERM row was measured before this fix; as none hung in a run of 20 before it too
   (earlier run F), the evidence for the fix is the stack and the deterministic test, not a
@@ -78,7 +78,7 @@ recomputes from the docs/RELIABILITY.json that run wrote (read back from git).
   localizer died while the supervisor was restarting agent-2, and the failure check right
   after reported it (a fresh-clone CI run of tests/reliability/test_restart.py). Now, under
   `--restart`, only a child whose restarts are used up counts as failed
-  (`Launcher.failed(restart_limit=...)`, tests/runtime/test_launcher.py).
+  (`Launcher.failed(restart_limit=...)`, tests/app/test_launcher.py).
 * There was no supervisor and no TLS: `up --restart on-failure` (shapeform/launcher.py
   `restart_failed`, at most 5 restarts per child, noted in up.log and `metrics.child_restarts`) and
   `up --tls` (shapeform/tls.py: a CA and router certificate made per run with the `openssl`
@@ -427,7 +427,7 @@ def write_doc(res: dict[str, Any], path: Path, *, notes: str = "") -> None:
             "## Fuzzing",
             "",
             "Hypothesis, random timing irrelevant (in-process): each payload enters through the "
-            "process's real `protocols.bus.Receiver` (+ `protocols.codec.Inbox`) and its real "
+            "process's real `runtime.bus.Receiver` (+ `protocols.codec.Inbox`) and its real "
             "handler (`AgentRun._on_state/_on_gains`, `MavlinkVehicle.on_message` for "
             "`agent/1/vehicle`, `CoordinatorRun._on_state`, `Localizer._drain`, "
             "`BridgeBus._on_command`), after a clean stream of 10 ticks. Categories: random bytes, "

@@ -34,8 +34,8 @@ import numpy as np
 import perf_common
 import zenoh
 from shapeform.formation import henneberg_graph
-from shapeform.protocols.bus import open_session
-from shapeform.protocols.config import BusConfig
+from shapeform.runtime.bus import open_session
+from shapeform.runtime.config import BusConfig
 
 __all__ = [
     "GOAL_TICKS_PER_S_N4",

@@ -43,7 +43,6 @@ from shapeform.bridge.failsafe import HoldReason
 from shapeform.bridge.outbox import Outbox, PublisherLike
 from shapeform.bridge.packets import FRAME_LOCAL_NED, TYPE_MASK_VELOCITY
 from shapeform.bridge.runner import RunnerHooks
-from shapeform.protocols.bus import Received, Receiver
 from shapeform.protocols.codec import Inbox, Stamper
 from shapeform.protocols.errors import MessageError
 from shapeform.protocols.keys import (
@@ -55,6 +54,7 @@ from shapeform.protocols.keys import (
 )
 from shapeform.protocols.messages import Command, FlightStatus, Setpoint, Status, Vehicle
 from shapeform.protocols.vocabulary import clip_text
+from shapeform.runtime.bus import Received, Receiver
 
 __all__ = [
     "SENDER",
@@ -84,7 +84,7 @@ _WARN_EVENTS = (
     "mode-change",
     "disarmed",
 )
-_log = logging.getLogger("bridge")
+_log = logging.getLogger(__name__)
 
 
 def setpoint_fields(sent: SentSetpoint) -> dict[str, Any]:

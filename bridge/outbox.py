@@ -20,7 +20,7 @@ from shapeform.protocols.messages import Message
 
 __all__ = ["PublisherLike", "Outbox"]
 
-_log = logging.getLogger("bridge")
+_log = logging.getLogger(__name__)
 _STOP = ("", None)
 
 

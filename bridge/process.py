@@ -27,16 +27,16 @@ from shapeform.bridge.errors import BridgeConfigError
 from shapeform.bridge.link import LinkSet, TlogWriter, check_urls
 from shapeform.bridge.loopwatch import LoopWatch
 from shapeform.bridge.runner import BridgeRunner
-from shapeform.protocols.bus import Publisher, declare_liveliness, open_session
-from shapeform.protocols.config import BusConfig
-from shapeform.protocols.lifecycle import StopFlag, stop_on_signals
+from shapeform.runtime.bus import Publisher, declare_liveliness, open_session
+from shapeform.runtime.config import BusConfig
+from shapeform.runtime.lifecycle import StopFlag, stop_on_signals
 from shapeform.scenario import Scenario
 
 __all__ = ["READY_LINE", "BridgeProcessConfig", "bridge_config_for", "main"]
 
 #: Printed on stdout once the links are open, the session subscribed and present.
 READY_LINE = "bridge ready"
-_log = logging.getLogger("bridge")
+_log = logging.getLogger(__name__)
 
 
 def bridge_config_for(

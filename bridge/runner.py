@@ -23,7 +23,7 @@ from shapeform.bridge.config import BridgeConfig
 from shapeform.bridge.core import BridgeCore, BridgeEvent, SentSetpoint, VehicleReport
 from shapeform.bridge.link import LinkSet, RetryPolicy, TlogWriter
 from shapeform.bridge.loopwatch import LoopWatch
-from shapeform.protocols.lifecycle import StopFlag
+from shapeform.runtime.lifecycle import StopFlag
 
 __all__ = ["RunnerHooks", "BridgeRunner", "run_bridge"]
 

@@ -6,9 +6,9 @@ agents). Lockstep: once it holds every State(k). Realtime: on its clock at ``epo
 (plus a short wait for the States of k), with the newest States, naming the agents whose
 State is missing and holding when any is stale. A restarted coordinator learns the
 current tick (and the realtime epoch) from the agents' States; a restarting agent learns
-where it was from the snapshot queryable (:mod:`protocols.snapshot`). The run is
+where it was from the snapshot queryable (:mod:`runtime.snapshot`). The run is
 :class:`coordinator.run.CoordinatorRun` on the one process skeleton
-(:mod:`protocols.runtime`, :mod:`protocols.ticking`).
+(:mod:`runtime.process`, :mod:`runtime.ticking`).
 """
 
 from __future__ import annotations
@@ -18,11 +18,11 @@ from dataclasses import dataclass, field
 from shapeform.coordinator.errors import CoordinatorConfigError
 from shapeform.coordinator.run import CoordinatorRun
 from shapeform.formation import FormationLaw
-from shapeform.protocols.config import BusConfig
-from shapeform.protocols.lifecycle import Clocks, StopFlag
-from shapeform.protocols.runtime import TICK_ZENOH_RUNTIME, serve
-from shapeform.protocols.ticking import timing_problem
 from shapeform.protocols.vocabulary import TickMode
+from shapeform.runtime.config import BusConfig
+from shapeform.runtime.lifecycle import Clocks, StopFlag
+from shapeform.runtime.process import TICK_ZENOH_RUNTIME, serve
+from shapeform.runtime.ticking import timing_problem
 from shapeform.scenario import Scenario
 from shapeform.scenario.law import law_for
 

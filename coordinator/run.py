@@ -1,9 +1,9 @@
 """The coordinator's run on the bus: every State in, Gains out, the snapshot (DESIGN.md §2).
 
-:class:`CoordinatorRun` is the coordinator's :class:`~protocols.ticking.TickProcess`: the
+:class:`CoordinatorRun` is the coordinator's :class:`~runtime.ticking.TickProcess`: the
 skeleton runs the clock, the waits, HOLD and Status; this class feeds
 :class:`coordinator.core.CoordinatorCore` from the bus, publishes Gains(k), answers the
-snapshot queryable (:mod:`protocols.snapshot`) and, at the end, logs the run's final
+snapshot queryable (:mod:`runtime.snapshot`) and, at the end, logs the run's final
 metrics (``formation.metrics.final_metrics``) so that its log alone says whether it worked.
 """
 
@@ -20,7 +20,6 @@ from shapeform.coordinator.core import CoordinatorCore
 from shapeform.formation import FormationLaw
 from shapeform.formation.metrics import run_metrics
 from shapeform.formation.simulate import trajectory_from_samples
-from shapeform.protocols.bus import Received
 from shapeform.protocols.codec import encode
 from shapeform.protocols.keys import (
     agent_sender,
@@ -29,10 +28,11 @@ from shapeform.protocols.keys import (
     gains_key,
 )
 from shapeform.protocols.messages import Gains, State
-from shapeform.protocols.runtime import StatusExtra
-from shapeform.protocols.snapshot import SnapshotStore
-from shapeform.protocols.ticking import TickProcess
 from shapeform.protocols.vocabulary import TEXT_MAX
+from shapeform.runtime.bus import Received
+from shapeform.runtime.process import StatusExtra
+from shapeform.runtime.snapshot import SnapshotStore
+from shapeform.runtime.ticking import TickProcess
 
 if TYPE_CHECKING:
     from shapeform.coordinator.process import CoordinatorConfig
@@ -79,7 +79,7 @@ def metrics_line(metrics: dict[str, Any]) -> str:
 class CoordinatorRun(TickProcess[Found]):
     """One run of the coordinator: core, law, Gains, snapshot queryable, start-up advice."""
 
-    log = logging.getLogger("coordinator")
+    log = logging.getLogger(__name__)
 
     def __init__(
         self, config: CoordinatorConfig, law: FormationLaw, session: zenoh.Session

@@ -22,14 +22,14 @@ import zenoh
 from shapeform.localizer.errors import LocalizerConfigError
 from shapeform.localizer.estimator import DEFAULT_BLOCK, BlockFusion, estimate_fields
 from shapeform.localizer.grouping import TickBearings, TickGrouper
-from shapeform.protocols.bus import Receiver
-from shapeform.protocols.config import BusConfig
 from shapeform.protocols.errors import MessageError
 from shapeform.protocols.keys import all_agents_wildcard, estimate_key, localizer_status_key
-from shapeform.protocols.lifecycle import Clocks, StopFlag
 from shapeform.protocols.messages import Bearing, Estimate
-from shapeform.protocols.runtime import BusProcess, StatusExtra, serve
 from shapeform.protocols.vocabulary import clip_text
+from shapeform.runtime.bus import Receiver
+from shapeform.runtime.config import BusConfig
+from shapeform.runtime.lifecycle import Clocks, StopFlag
+from shapeform.runtime.process import BusProcess, StatusExtra, serve
 from shapeform.scenario import Scenario
 
 __all__ = ["SENDER", "READY_LINE", "MAX_BATCH", "LocalizerConfig", "Localizer", "main"]
@@ -39,7 +39,7 @@ SENDER = "localizer"
 READY_LINE = "localizer ready"
 #: Bearings taken from the queue per loop turn, so that a flood cannot starve estimates and Status.
 MAX_BATCH = 1000
-_log = logging.getLogger("localizer")
+_log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True, kw_only=True)

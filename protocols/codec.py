@@ -64,7 +64,7 @@ _ENCODER: Final = msgspec.json.Encoder()
 _DECODERS: Final[dict[type[Message], msgspec.json.Decoder[Any]]] = {
     t: msgspec.json.Decoder(t) for t in MESSAGE_TYPES
 }
-_log = logging.getLogger("protocols.codec")
+_log = logging.getLogger(__name__)
 
 
 def new_boot_id() -> int:

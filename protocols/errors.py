@@ -4,14 +4,7 @@ from __future__ import annotations
 
 from shapeform.errors import ShapeformError
 
-__all__ = [
-    "ProtocolError",
-    "KeyExprError",
-    "MessageError",
-    "BusConfigError",
-    "CredentialsError",
-    "BusOpenError",
-]
+__all__ = ["ProtocolError", "KeyExprError", "MessageError"]
 
 
 class ProtocolError(ShapeformError):
@@ -24,15 +17,3 @@ class KeyExprError(ProtocolError, ValueError):
 
 class MessageError(ProtocolError, ValueError):
     """A message cannot be built or encoded (for example a non-finite float)."""
-
-
-class BusConfigError(ProtocolError, ValueError):
-    """A Zenoh bus option (mode, endpoint, environment variable, file) is invalid."""
-
-
-class CredentialsError(ProtocolError, ValueError):
-    """A credentials dictionary or password file is missing or malformed."""
-
-
-class BusOpenError(ProtocolError, ConnectionError):
-    """No Zenoh session could be opened (router unreachable, or credentials refused)."""

@@ -263,7 +263,7 @@ def alive_key(fleet: str, sender: str) -> str:
 def snapshot_key(fleet: str) -> str:
     """``shapeform/<fleet>/coordinator/snapshot``: the coordinator's queryable (not a data key).
 
-    Only the coordinator may declare it and reply (see ``protocols.security``).
+    Only the coordinator may declare it and reply (see ``runtime.security``).
     """
     return _service_key(fleet, "coordinator", "snapshot")
 

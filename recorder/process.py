@@ -29,14 +29,14 @@ from typing import Any, TextIO
 import msgspec
 import zenoh
 from shapeform.protocols import keys, messages
-from shapeform.protocols.bus import declare_liveliness, open_session
-from shapeform.protocols.config import BusConfig
 from shapeform.protocols.keys import fleet_wildcard, validate_fleet
-from shapeform.protocols.lifecycle import StopFlag, stop_on_signals
 from shapeform.recorder.core import DEFAULT_MAX_QUEUE, Recorder, RecorderStats
 from shapeform.recorder.errors import RecordConfigError
 from shapeform.recorder.positions import pose_tracker
 from shapeform.recorder.writer import RunWriter
+from shapeform.runtime.bus import declare_liveliness, open_session
+from shapeform.runtime.config import BusConfig
+from shapeform.runtime.lifecycle import StopFlag, stop_on_signals
 from shapeform.scenario import Scenario
 
 __all__ = ["RecordConfig", "SampleSink", "classify", "header", "main", "check", "READY_LINE"]
@@ -46,7 +46,7 @@ READY_LINE = "recording {fleet} to {path}"
 #: Sender name of the recorder (its liveliness token and bus user).
 SENDER = "recorder"
 
-_log = logging.getLogger("recorder")
+_log = logging.getLogger(__name__)
 
 
 class _Header(msgspec.Struct):

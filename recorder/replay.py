@@ -28,12 +28,12 @@ from pathlib import Path
 from typing import TextIO
 
 import zenoh
-from shapeform.protocols.bus import open_session
-from shapeform.protocols.config import BusConfig
 from shapeform.protocols.keys import PREFIX, validate_fleet
-from shapeform.protocols.lifecycle import StopFlag, stop_on_signals
 from shapeform.recorder.errors import RecorderError
 from shapeform.recorder.reader import RunFile, read_run
+from shapeform.runtime.bus import open_session
+from shapeform.runtime.config import BusConfig
+from shapeform.runtime.lifecycle import StopFlag, stop_on_signals
 
 __all__ = [
     "REPLAY_PREFIX",
@@ -257,6 +257,11 @@ def main(config: ReplayConfig) -> int:
         print(f"replay: {notice}", file=config.err, flush=True)
     source = recorded_fleet(run)
     target = target_fleet(source, config.fleet, allow_recorded_fleet=config.allow_recorded_fleet)
+    if run.message_count == 0:  # bad input, said before any bus is tried
+        raise ReplayError(
+            f"{run.path}: nothing to replay: no bus message is readable"
+            f" ({run.corrupt_chunks} corrupt chunks skipped)"
+        )
     report = ReplayReport()
     with (
         stop_on_signals(second_interrupts=True) as stop,

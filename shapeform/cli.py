@@ -4,9 +4,10 @@ Each command module defines ``register(subparsers) -> None``; the parser it adds
 ``func`` (``(argparse.Namespace) -> int``). Argument parsing happens only here and in
 those modules; processes receive typed configs.
 
-Bad input is one exception type, caught here and nowhere else for that purpose:
-a :class:`shapeform.errors.ShapeformError` that escapes a command becomes one line on
-stderr (``shapeform: error: ...``, naming the file, key or flag) and exit code 2.
+One exception type is caught here and nowhere else for that purpose: a
+:class:`shapeform.errors.ShapeformError` that escapes a command becomes one line on stderr
+(``shapeform: error: ...``, naming the file, key or flag) and exit code 2 when it is bad
+input (also a ``ValueError``), 1 when the run itself failed (bus, launch, peer).
 """
 
 from __future__ import annotations
@@ -18,8 +19,8 @@ import os
 import signal
 import sys
 
-from shapeform import logs
-from shapeform.errors import ShapeformError
+from shapeform.errors import ShapeformError, exit_code
+from shapeform.runtime import logs
 
 __all__ = [
     "main",
@@ -136,9 +137,9 @@ def main(argv: list[str] | None = None) -> int:
         return int(args.func(args))
     except KeyboardInterrupt:
         return 130
-    except ShapeformError as exc:  # bad input: one line, exit 2 (README "Exit codes")
+    except ShapeformError as exc:  # one line; 2 for bad input, 1 otherwise (docs: exit codes)
         print(f"shapeform: error: {error_line(exc)}", file=sys.stderr)
-        return 2
+        return exit_code(exc)
 
 
 if __name__ == "__main__":

@@ -30,9 +30,9 @@ from pathlib import Path, PurePosixPath
 from typing import Any
 
 from shapeform import __version__
-from shapeform.protocols.config import BusConfig
 from shapeform.protocols.keys import agent_sender, validate_fleet
-from shapeform.protocols.security import (
+from shapeform.runtime.config import BusConfig
+from shapeform.runtime.security import (
     acl_config,
     generate_credentials,
     usernames,
@@ -302,7 +302,7 @@ def router_config(
 
     Listens on ``tcp/0.0.0.0:7447`` (not ``[::]``: Docker networks often have IPv6 off),
     multicast scouting off. ``secure`` adds the usrpwd dictionary (a compose secret) and
-    ``protocols.security.acl_config`` for the fleet; it needs the scenario.
+    ``runtime.security.acl_config`` for the fleet; it needs the scenario.
     """
     doc: dict[str, Any] = {
         "mode": "router",

@@ -22,7 +22,6 @@ from shapeform.formation import FormationLaw
 from shapeform.formation.metrics import run_metrics, shape_error
 from shapeform.formation.simulate import observed_samples, trajectory_from_samples
 from shapeform.localizer.metrics import target_metrics
-from shapeform.protocols.bus import Received, Receiver
 from shapeform.protocols.codec import Inbox
 from shapeform.protocols.keys import (
     all_agents_wildcard,
@@ -33,6 +32,7 @@ from shapeform.protocols.keys import (
 )
 from shapeform.protocols.messages import Command, Estimate, FlightStatus, Gains, State, Status
 from shapeform.reference import guided_metrics, guided_series
+from shapeform.runtime.bus import Received, Receiver
 from shapeform.scenario import Scenario
 
 __all__ = ["Observer"]

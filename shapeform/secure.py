@@ -4,7 +4,7 @@ DESIGN.md §2 (security). ``RUN_DIR/credentials`` is the router's usrpwd diction
 0600, never logged); each child gets its own user and a password *file*
 (``RUN_DIR/secrets/<user>``, mode 0600) through ``SHAPEFORM_ZENOH_USER`` and
 ``SHAPEFORM_ZENOH_PASSWORD_FILE`` — never on the command line. The ACL is
-``protocols.security.acl_config`` with one extra read-only user, ``launcher``, for the
+``runtime.security.acl_config`` with one extra read-only user, ``launcher``, for the
 launcher's own observer session.
 """
 
@@ -16,8 +16,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from shapeform.protocols.config import ENV_VARS
-from shapeform.protocols.security import acl_config, generate_credentials, write_credentials
+from shapeform.runtime.config import ENV_VARS
+from shapeform.runtime.security import acl_config, generate_credentials, write_credentials
 
 __all__ = ["LAUNCHER_USER", "SecureRun", "runtime_acl", "prepare_secure"]
 
@@ -26,7 +26,7 @@ LAUNCHER_USER = "launcher"
 
 
 def runtime_acl(fleet: str, n_agents: int) -> dict[str, Any]:
-    """The scenario's ACL (``protocols.security.acl_config``) with the read-only ``launcher``."""
+    """The scenario's ACL (``runtime.security.acl_config``) with the read-only ``launcher``."""
     return acl_config(fleet, n_agents, readers=[LAUNCHER_USER])
 
 

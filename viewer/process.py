@@ -34,9 +34,7 @@ from dataclasses import dataclass, field
 from typing import Any, TextIO
 
 import zenoh
-from shapeform.protocols.bus import open_session
 from shapeform.protocols.codec import Inbox
-from shapeform.protocols.config import BusConfig
 from shapeform.protocols.keys import (
     PREFIX,
     all_agents_wildcard,
@@ -45,7 +43,9 @@ from shapeform.protocols.keys import (
     gains_key,
     validate_fleet,
 )
-from shapeform.protocols.lifecycle import StopFlag, stop_on_signals
+from shapeform.runtime.bus import open_session
+from shapeform.runtime.config import BusConfig
+from shapeform.runtime.lifecycle import StopFlag, stop_on_signals
 from shapeform.viewer.endpoint import DEFAULT_RATE_HZ, MAX_RATE_HZ, Endpoint
 from shapeform.viewer.errors import ViewConfigError
 from shapeform.viewer.model import FleetView, scenario_view
@@ -66,7 +66,7 @@ __all__ = [
 #: Printed once serving and subscribed: ``view of <fleet> on ws://HOST:PORT``.
 READY_LINE = "view of {fleet} on {url}"
 
-_log = logging.getLogger("viewer")
+_log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -94,4 +94,4 @@ def run(args: argparse.Namespace) -> int:
     try:
         return main(config) if len(ids) == 1 else main_hosted(config, ids)
     except ShapeformError as exc:
-        return fail(f"{sender}: {exc}")
+        return fail(f"{sender}: {exc}", exc=exc)

@@ -73,7 +73,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 
 
 def config_from_args(args: argparse.Namespace) -> BridgeProcessConfig:
-    """The process config; raises ScenarioError, ProtocolError or BridgeError (ValueErrors)."""
+    """The process config; raises ScenarioError, BusConfigError or BridgeError (ValueErrors)."""
     scenario = scenario_from_args(args)
     return BridgeProcessConfig(
         scenario=scenario,

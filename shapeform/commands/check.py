@@ -20,7 +20,7 @@ import argparse
 
 from shapeform.commands.common import bus_config_from_args, fleet_from_args
 from shapeform.commands.scenario_args import scenario_from_args
-from shapeform.protocols.config import BusConfig
+from shapeform.runtime.config import BusConfig
 from shapeform.scenario import Scenario
 
 __all__ = ["add_check_arg", "run_check"]

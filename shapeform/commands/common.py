@@ -1,6 +1,6 @@
 """Bus arguments shared by every process command (DESIGN.md §2): one ``add_bus_args``.
 
-Environment variables (``SHAPEFORM_ZENOH_*``, see ``protocols.config.ENV_VARS``) are the
+Environment variables (``SHAPEFORM_ZENOH_*``, see ``runtime.config.ENV_VARS``) are the
 defaults; flags override them. A password is never taken from the command line: use
 ``--password-file`` (or ``SHAPEFORM_ZENOH_PASSWORD[_FILE]`` in the environment).
 """
@@ -12,8 +12,8 @@ import os
 from collections.abc import Mapping
 from typing import Any
 
-from shapeform.protocols.config import ENV_VARS, MODES, BusConfig
 from shapeform.protocols.keys import validate_fleet
+from shapeform.runtime.config import ENV_VARS, MODES, BusConfig
 from shapeform.scenario import Scenario
 
 __all__ = [
@@ -98,8 +98,8 @@ def bus_config_from_args(
     """The process's BusConfig: flags over ``SHAPEFORM_ZENOH_*`` over defaults.
 
     ``default_user`` (the process's sender name, e.g. ``"agent-3"``) is the user when a
-    password is given without a user. Raises ``protocols.errors.ProtocolError``
-    subclasses (all ValueErrors) on bad values; commands turn them into exit 2.
+    password is given without a user. Raises ``runtime.errors.BusConfigError`` or
+    ``CredentialsError`` (ValueErrors) on bad values; the CLI turns them into exit 2.
     """
     env = os.environ if environ is None else environ
     user = getattr(args, "user", None) or env.get(ENV_VARS["user"]) or None

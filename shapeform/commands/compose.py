@@ -28,6 +28,7 @@ from shapeform.compose import (
 )
 from shapeform.protocols.errors import ProtocolError
 from shapeform.protocols.vocabulary import COORDINATIONS
+from shapeform.runtime.errors import BusError
 from shapeform.scenario import Scenario, ScenarioError, load_scenario
 
 __all__ = ["register", "run"]
@@ -147,7 +148,7 @@ def run(args: argparse.Namespace) -> int:
         else:
             doc = compose_file(scenario, options)
             note = _base_note(options)
-    except (ScenarioError, ProtocolError, OSError, ValueError) as exc:
+    except (ScenarioError, ProtocolError, BusError, OSError, ValueError) as exc:
         return fail(str(exc))
     if args.format == "json":
         print(json.dumps(doc, indent=2))

@@ -44,4 +44,4 @@ def run(args: argparse.Namespace) -> int:
     try:
         return main(config)
     except ShapeformError as exc:
-        return fail(f"coordinator: {exc}")
+        return fail(f"coordinator: {exc}", exc=exc)

@@ -174,7 +174,7 @@ def run(args: argparse.Namespace) -> int:
             max_doublings=max(0, args.max_doublings),
         )
     except ShapeformError as exc:
-        return fail(str(exc))
+        return fail(str(exc), exc=exc)
     summary = study.summary()
     summary["scenario"] = scenario.source
     summary["command"] = "shapeform e4 " + " ".join(

@@ -65,7 +65,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 
 
 def config_from_args(args: argparse.Namespace) -> LocalizerConfig:
-    """The process config; raises ScenarioError, ProtocolError or LocalizerError (ValueErrors)."""
+    """The process config; raises ScenarioError, BusConfigError or LocalizerError (ValueErrors)."""
     for flag, value in (("--grace", args.grace), ("--status-period", args.status_period)):
         if not (math.isfinite(value) and value > 0):
             raise LocalizerConfigError(
@@ -93,4 +93,4 @@ def run(args: argparse.Namespace) -> int:
     try:
         return main(config)
     except ShapeformError as exc:
-        return fail(f"localizer: {exc}")
+        return fail(f"localizer: {exc}", exc=exc)

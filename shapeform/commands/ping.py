@@ -14,10 +14,11 @@ import argparse
 import sys
 
 from shapeform.commands.common import add_bus_args, bus_config_from_args
-from shapeform.protocols.bus import alive_senders, open_session
-from shapeform.protocols.config import BusConfig
-from shapeform.protocols.errors import BusOpenError, ProtocolError
+from shapeform.errors import UsageError
 from shapeform.protocols.keys import validate_fleet, validate_sender
+from shapeform.runtime.bus import alive_senders, open_session
+from shapeform.runtime.config import BusConfig
+from shapeform.runtime.errors import BusOpenError
 
 __all__ = ["register", "run", "main"]
 
@@ -72,10 +73,10 @@ def main(cfg: BusConfig, *, fleet: str | None, senders: list[str], timeout: floa
 
 def run(args: argparse.Namespace) -> int:
     if not args.timeout > 0:
-        raise ProtocolError(f"--timeout must be > 0, found {args.timeout}")
+        raise UsageError(f"--timeout must be > 0, found {args.timeout}")
     senders = [validate_sender(s) for s in args.alive]
     if senders and not args.fleet:
-        raise ProtocolError("--alive needs --fleet (the scenario name, unless set otherwise)")
+        raise UsageError("--alive needs --fleet (the scenario name, unless set otherwise)")
     fleet = validate_fleet(args.fleet) if args.fleet else None
     default_user = senders[0] if len(senders) == 1 else None
     cfg = bus_config_from_args(args, default_user=default_user)

@@ -62,4 +62,4 @@ def run(args: argparse.Namespace) -> int:
     try:
         return main(config)
     except (ShapeformError, OSError) as exc:
-        return fail(f"record: {exc}")
+        return fail(f"record: {exc}", exc=exc)

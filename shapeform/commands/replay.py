@@ -118,7 +118,7 @@ def run(args: argparse.Namespace) -> int:
         try:
             return _run_view(args)
         except (ShapeformError, OSError) as exc:
-            return fail(f"replay: {exc}")
+            return fail(f"replay: {exc}", exc=exc)
     try:
         config = ReplayConfig(
             path=args.run, bus=bus_config_from_args(args), speed=args.speed, fleet=args.fleet,
@@ -129,4 +129,4 @@ def run(args: argparse.Namespace) -> int:
         )  # fmt: skip
         return main(config)
     except (ShapeformError, OSError) as exc:
-        return fail(f"replay: {exc}")
+        return fail(f"replay: {exc}", exc=exc)

@@ -3,7 +3,7 @@
 DESIGN.md §2. Prints ``router listening on <endpoints>`` once up (launchers and tests
 wait for that line). With ``--credentials`` clients must log in (usrpwd dictionary);
 with ``--acl-scenario`` the access-control list is generated from the scenario
-(``protocols.security.acl_config``). ``--config FILE.json5`` is the same file
+(``runtime.security.acl_config``). ``--config FILE.json5`` is the same file
 docker-compose hands to the official zenohd; flags given here override it.
 """
 
@@ -18,11 +18,11 @@ from typing import Any
 import zenoh
 
 from shapeform.commands.check import add_check_arg, run_check
-from shapeform.protocols.config import ENV_VARS, BusConfig
-from shapeform.protocols.errors import ProtocolError
+from shapeform.errors import UsageError
 from shapeform.protocols.keys import validate_fleet
-from shapeform.protocols.lifecycle import StopFlag, stop_on_signals
-from shapeform.protocols.security import acl_config
+from shapeform.runtime.config import ENV_VARS, BusConfig
+from shapeform.runtime.lifecycle import StopFlag, stop_on_signals
+from shapeform.runtime.security import acl_config
 from shapeform.scenario import load_scenario
 
 __all__ = ["register", "run", "main", "router_config_from_args"]
@@ -66,7 +66,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
 
 
 def router_config_from_args(args: argparse.Namespace, environ: Any = None) -> BusConfig:
-    """The router's BusConfig; raises ProtocolError / ScenarioError (ValueErrors)."""
+    """The router's BusConfig; raises UsageError / ScenarioError (ValueErrors)."""
     env = os.environ if environ is None else environ
     router_env = {
         ENV_VARS[name]: env[ENV_VARS[name]] for name in _ROUTER_ENV if ENV_VARS[name] in env
@@ -77,14 +77,14 @@ def router_config_from_args(args: argparse.Namespace, environ: Any = None) -> Bu
         fleet = validate_fleet(args.fleet or scenario.name)
         acl = acl_config(fleet, scenario.n)
     elif args.fleet:
-        raise ProtocolError("--fleet only names the ACL key space: give --acl-scenario too")
+        raise UsageError("--fleet only names the ACL key space: give --acl-scenario too")
     credentials = args.credentials or router_env.get(ENV_VARS["credentials_file"])
     if acl is not None and not credentials:
-        raise ProtocolError("--acl-scenario needs --credentials (the ACL names logged-in users)")
+        raise UsageError("--acl-scenario needs --credentials (the ACL names logged-in users)")
     if credentials and not os.path.isfile(credentials):
-        raise ProtocolError(f"--credentials: no such file {credentials!r}")
+        raise UsageError(f"--credentials: no such file {credentials!r}")
     if args.config and not os.path.isfile(args.config):
-        raise ProtocolError(f"--config: no such file {args.config!r}")
+        raise UsageError(f"--config: no such file {args.config!r}")
     return BusConfig.from_env(
         router_env,
         mode="router",

@@ -6,6 +6,7 @@ import argparse
 import sys
 from typing import Any
 
+from shapeform.errors import exit_code
 from shapeform.protocols.vocabulary import COORDINATIONS, NORMALIZATIONS, TICK_MODES
 from shapeform.scenario import Scenario, ScenarioError, load_scenario, parse_scale
 
@@ -59,10 +60,11 @@ def overrides_from_args(args: argparse.Namespace) -> dict[str, Any]:
     return out
 
 
-def fail(message: str) -> int:
-    """Print a clear error (no traceback) and return exit code 2."""
+def fail(message: str, *, exc: BaseException | None = None) -> int:
+    """Print a clear error (no traceback); return 2 (bad input), or ``exit_code(exc)``: 1
+    when ``exc`` is a failed run (a bus that cannot be reached, a launch, a peer gone)."""
     print(f"shapeform: error: {message}", file=sys.stderr)
-    return 2
+    return 2 if exc is None else exit_code(exc)
 
 
 def scenario_from_args(args: argparse.Namespace) -> Scenario:

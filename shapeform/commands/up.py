@@ -43,11 +43,11 @@ from shapeform.launcher import (
 )
 from shapeform.observer import Observer
 from shapeform.progress import Progress
-from shapeform.protocols.bus import open_session
-from shapeform.protocols.config import ENV_VARS, BusConfig
-from shapeform.protocols.lifecycle import StopFlag
-from shapeform.protocols.security import read_password
 from shapeform.report import format_metrics
+from shapeform.runtime.bus import open_session
+from shapeform.runtime.config import ENV_VARS, BusConfig
+from shapeform.runtime.lifecycle import StopFlag
+from shapeform.runtime.security import read_password
 from shapeform.scenario import Scenario
 from shapeform.scenario.law import law_for
 from shapeform.secure import LAUNCHER_USER, SecureRun, prepare_secure
@@ -535,7 +535,7 @@ def run(args: argparse.Namespace) -> int:
                 launcher.stop_all(above=PHASE_ROUTER)
         except ShapeformError as exc:  # a child that never got ready, a bus that never opened
             progress.clear()
-            return fail(str(exc))
+            return fail(str(exc), exc=exc)
     metrics = up_results(plan, observer, launcher)
     vehicle_trouble = metrics.get("vehicle_problems") or []
     for line in vehicle_trouble:  # first, and on stderr too with --json

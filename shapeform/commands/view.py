@@ -91,4 +91,4 @@ def run(args: argparse.Namespace) -> int:
     try:
         return main(config)
     except (ShapeformError, OSError) as exc:
-        return fail(f"view: {exc}")
+        return fail(f"view: {exc}", exc=exc)

@@ -15,8 +15,8 @@ from shapeform import cli
 from shapeform.analysis import analyze_run, load_recording
 from shapeform.analysis.plots import figure_of
 from shapeform.reference import consensus_run
+from tests.app.test_consensus_up import STRIP
 from tests.helpers import shapeform_cmd
-from tests.runtime.test_consensus_up import STRIP
 
 
 def test_analyze_shows_the_consensus_error(spawn, tmp_path, capsys):

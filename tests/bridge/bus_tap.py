@@ -8,10 +8,10 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 
-from shapeform.protocols.bus import Received, Receiver, open_session
 from shapeform.protocols.codec import Inbox
-from shapeform.protocols.config import BusConfig
 from shapeform.protocols.messages import Message
+from shapeform.runtime.bus import Received, Receiver, open_session
+from shapeform.runtime.config import BusConfig
 from shapeform.scenario import Scenario
 
 __all__ = ["Tapped", "BusTap", "bus_tap"]

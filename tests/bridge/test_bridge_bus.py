@@ -12,10 +12,10 @@ from shapeform.bridge.bus import BridgeBus, setpoint_fields, vehicle_fields
 from shapeform.bridge.core import STOPPING, SentSetpoint
 from shapeform.bridge.geodetic import ned_to_geodetic
 from shapeform.bridge.outbox import Outbox
-from shapeform.protocols.bus import Received
 from shapeform.protocols.codec import Stamper, encode
 from shapeform.protocols.errors import MessageError
 from shapeform.protocols.messages import Command, FlightStatus, Message, Setpoint, Status, Vehicle
+from shapeform.runtime.bus import Received
 from test_bridge_core import ORIGIN, URL, decode, heartbeat, make_core, position, vehicle
 
 HASH = "ab12"

@@ -27,9 +27,9 @@ from shapeform.protocols.codec import Stamper, encode
 from shapeform.protocols.keys import cmd_key
 from shapeform.protocols.messages import Command, Setpoint, Status
 
+from tests.app.fleet import SCENARIOS, Fleet
 from tests.helpers import Child, shapeform_cmd, start_router, wait_until
 from tests.latency import LatencyProbe
-from tests.runtime.fleet import SCENARIOS, Fleet
 
 ARGS = ("--mode", "realtime", "--duration", "30")
 ZERO_WITHIN_S = 0.5

@@ -16,10 +16,10 @@ from shapeform.agent.process import AgentConfig
 from shapeform.bridge.errors import BridgeConfigError
 from shapeform.bridge.process import bridge_config_for
 from shapeform.protocols.codec import Stamper
-from shapeform.protocols.config import BusConfig
 from shapeform.protocols.keys import flight_key
-from shapeform.protocols.lifecycle import StopFlag
 from shapeform.protocols.messages import FlightStatus
+from shapeform.runtime.config import BusConfig
+from shapeform.runtime.lifecycle import StopFlag
 from shapeform.scenario import load_scenario
 
 from shapeform.cli import main as cli_main

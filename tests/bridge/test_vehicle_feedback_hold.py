@@ -23,9 +23,9 @@ from shapeform.protocols.messages import Command, Vehicle
 from shapeform.scenario import load_scenario
 
 from shapeform.testing.fake_autopilot import FakeAutopilot
+from tests.app.fleet import Fleet
 from tests.helpers import REPO, Child, shapeform_cmd, start_router, wait_until
 from tests.latency import LatencyProbe
-from tests.runtime.fleet import Fleet
 
 E1 = REPO / "scenarios" / "paper-e1.toml"
 ARGS = ("--mode", "realtime", "--duration", "30")

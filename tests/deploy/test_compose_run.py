@@ -23,9 +23,9 @@ from typing import Any
 import numpy as np
 import pytest
 from shapeform.protocols import keys
-from shapeform.protocols.bus import open_session
-from shapeform.protocols.config import BusConfig
 from shapeform.recorder.reader import read_run
+from shapeform.runtime.bus import open_session
+from shapeform.runtime.config import BusConfig
 from shapeform.scenario import Scenario, load_scenario
 from shapeform.scenario.law import law_for
 

@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 import zenoh
-from shapeform.protocols.config import BusConfig
-from shapeform.protocols.security import read_credentials, read_password, usernames
+from shapeform.runtime.config import BusConfig
+from shapeform.runtime.security import read_credentials, read_password, usernames
 
 from shapeform.cli import main as cli_main
 from shapeform.compose import _scalar, write_secrets

@@ -8,8 +8,8 @@ from collections.abc import Callable
 from pathlib import Path
 
 import pytest
-from shapeform.protocols.bus import declare_liveliness, open_session
-from shapeform.protocols.config import BusConfig
+from shapeform.runtime.bus import declare_liveliness, open_session
+from shapeform.runtime.config import BusConfig
 
 from shapeform.cli import main as cli_main
 from tests.deploy.compose_env import generated_text

@@ -7,8 +7,8 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
-from shapeform.protocols.bus import declare_liveliness, open_session
-from shapeform.protocols.config import BusConfig
+from shapeform.runtime.bus import declare_liveliness, open_session
+from shapeform.runtime.config import BusConfig
 
 from shapeform.cli import main as cli_main
 from shapeform.compose import write_secrets

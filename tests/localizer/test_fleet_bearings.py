@@ -17,11 +17,11 @@ from scipy.stats import chi2
 from shapeform.formation.localization import dos_equilateral
 from shapeform.formation.simulate import simulate_euler
 from shapeform.localizer.metrics import reference_target_metrics, target_metrics
-from shapeform.protocols.bus import Receiver, open_session
 from shapeform.protocols.codec import Inbox
-from shapeform.protocols.config import BusConfig
 from shapeform.protocols.keys import estimate_key
 from shapeform.protocols.messages import Estimate
+from shapeform.runtime.bus import Receiver, open_session
+from shapeform.runtime.config import BusConfig
 from shapeform.scenario import load_scenario
 from shapeform.scenario.law import law_for
 

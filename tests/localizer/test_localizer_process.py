@@ -20,11 +20,11 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 from shapeform.agent.bearing_sensor import BearingSensor
-from shapeform.protocols.bus import Publisher, Receiver, alive_senders, open_session
 from shapeform.protocols.codec import Inbox, Stamper, encode
-from shapeform.protocols.config import BusConfig
 from shapeform.protocols.keys import bearing_key, estimate_key, localizer_status_key
 from shapeform.protocols.messages import Bearing, Estimate, Status
+from shapeform.runtime.bus import Publisher, Receiver, alive_senders, open_session
+from shapeform.runtime.config import BusConfig
 from shapeform.scenario import load_scenario
 
 from tests.helpers import REPO, Child, shapeform_cmd, wait_until

@@ -30,6 +30,7 @@ PACKAGES = (
     "localizer",
     "protocols",
     "recorder",
+    "runtime",
     "scenario",
     "scenarios",
     "viewer",

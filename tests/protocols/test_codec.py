@@ -121,7 +121,7 @@ def test_check_order_off_accepts_replays() -> None:
 def test_logging_is_rate_limited(caplog: pytest.LogCaptureFixture) -> None:
     now = [0.0]
     inbox = Inbox(FLEET, SCENARIO, clock=lambda: now[0], log_interval_s=5.0)
-    with caplog.at_level(logging.WARNING, logger="protocols.codec"):
+    with caplog.at_level(logging.WARNING, logger="shapeform.protocols.codec"):
         for _ in range(100):
             inbox.decode(STATE_KEY, b"junk")
         inbox.decode(STATE_KEY, state_bytes(scenario="ffff"))

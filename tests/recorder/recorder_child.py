@@ -13,8 +13,8 @@ import sys
 import threading
 import time
 
-from shapeform.protocols.lifecycle import stop_on_signals
 from shapeform.recorder import PoseTracker, Recorder, RunWriter
+from shapeform.runtime.lifecycle import stop_on_signals
 
 from tests.recorder.recorder_helpers import (
     SCENARIO_TOML,

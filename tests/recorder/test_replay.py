@@ -13,9 +13,6 @@ import time
 import pytest
 import zenoh
 from shapeform.protocols import codec, keys, messages
-from shapeform.protocols.bus import open_session
-from shapeform.protocols.config import BusConfig
-from shapeform.protocols.lifecycle import StopFlag
 from shapeform.recorder import RunWriter, read_run
 from shapeform.recorder.process import classify
 from shapeform.recorder.replay import (
@@ -26,6 +23,9 @@ from shapeform.recorder.replay import (
     rewrite_key,
     target_fleet,
 )
+from shapeform.runtime.bus import open_session
+from shapeform.runtime.config import BusConfig
+from shapeform.runtime.lifecycle import StopFlag
 
 from shapeform import cli
 from tests.helpers import REPO, shapeform_cmd

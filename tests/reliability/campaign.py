@@ -26,16 +26,16 @@ from typing import Any
 
 import numpy as np
 from shapeform.formation.metrics import shape_error
-from shapeform.protocols.bus import Received, Receiver, open_session
 from shapeform.protocols.codec import Inbox
-from shapeform.protocols.config import BusConfig
 from shapeform.protocols.keys import all_agents_wildcard
 from shapeform.protocols.messages import Command, State
+from shapeform.runtime.bus import Received, Receiver, open_session
+from shapeform.runtime.config import BusConfig
 from shapeform.scenario import Scenario, load_scenario
 
 from shapeform.observer import Observer
+from tests.app.fleet import overrides_of
 from tests.helpers import Child, free_port, shapeform_cmd, spawn, wait_until
-from tests.runtime.fleet import overrides_of
 
 __all__ = ["FAULTS", "Run", "Trial", "trial", "CommandTap"]
 

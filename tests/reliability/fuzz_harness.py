@@ -31,11 +31,11 @@ from shapeform.coordinator.core import CoordinatorCore
 from shapeform.coordinator.run import CoordinatorRun
 from shapeform.localizer.grouping import TickGrouper
 from shapeform.localizer.process import Localizer
-from shapeform.protocols.bus import Receiver
 from shapeform.protocols.codec import Inbox, Stamper, encode
 from shapeform.protocols.keys import bearing_key, cmd_key, gains_key, state_key, vehicle_key
 from shapeform.protocols.messages import Bearing, Command, Gains, Message, State, Vehicle
-from shapeform.protocols.snapshot import SnapshotStore
+from shapeform.runtime.bus import Receiver
+from shapeform.runtime.snapshot import SnapshotStore
 from shapeform.scenario import Scenario, load_scenario
 from shapeform.scenario.law import law_for
 

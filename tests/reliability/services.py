@@ -200,8 +200,8 @@ def bridge_run(
     pymavlink endpoint; the bridge is SIGKILLed ``trials`` times at random moments. Per trial:
     the gap in SET_POSITION_TARGET_LOCAL_NED at the endpoint (kill to the restarted bridge's
     first setpoint) and the agents' HOLD Commands meanwhile (expected 0)."""
-    from shapeform.protocols.bus import open_session
-    from shapeform.protocols.config import BusConfig
+    from shapeform.runtime.bus import open_session
+    from shapeform.runtime.config import BusConfig
     from shapeform.scenario import load_scenario
 
     from tests.bridge.mavlink_sink import MavlinkSink

@@ -20,7 +20,7 @@ VALUES = {
     "gain": "1.0",
     "max_speed": "3.0",
     "mode": "realtime",
-    "coordination": "coordinator",  # consensus: up starts no coordinator (tests/runtime)
+    "coordination": "coordinator",  # consensus: up starts no coordinator (tests/app)
 }
 
 

@@ -1,5 +1,5 @@
 """Fuzz: malformed payloads on every key a process subscribes to, through the real decode
-path (``protocols.codec.Inbox`` inside ``protocols.bus.Receiver``) and the real handlers of
+path (``protocols.codec.Inbox`` inside ``runtime.bus.Receiver``) and the real handlers of
 agent (its neighbours' States, the Gains, and its MAVLink vehicle feedback), coordinator,
 localizer and bridge (tests/reliability/fuzz_harness.py).
 

@@ -12,8 +12,8 @@ from pathlib import Path
 
 import pytest
 
+from tests.app.fleet import SCENARIOS
 from tests.helpers import Child, shapeform_cmd, wait_until
-from tests.runtime.fleet import SCENARIOS
 
 
 def _log(run_dir: Path) -> str:

@@ -11,11 +11,11 @@ from pathlib import Path
 
 import pytest
 from shapeform.protocols.keys import cmd_key, gains_key, state_key
-from shapeform.protocols.security import read_credentials
+from shapeform.runtime.security import read_credentials
 
+from tests.app.fleet import SCENARIOS
+from tests.app.secure_bus import FLEET, puts_delivered
 from tests.helpers import Child, shapeform_cmd
-from tests.runtime.fleet import SCENARIOS
-from tests.runtime.secure_bus import FLEET, puts_delivered
 
 FORGERIES = 1000
 

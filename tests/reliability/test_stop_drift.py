@@ -10,8 +10,8 @@ import time
 
 import pytest
 
+from tests.app.fleet import SCENARIOS
 from tests.reliability.campaign import Run, stop_drift
-from tests.runtime.fleet import SCENARIOS
 
 STOP_S = 1.0
 

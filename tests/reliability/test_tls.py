@@ -10,13 +10,13 @@ from collections.abc import Callable
 from pathlib import Path
 
 import pytest
-from shapeform.protocols.bus import open_session
-from shapeform.protocols.config import BusConfig
-from shapeform.protocols.errors import BusOpenError
+from shapeform.runtime.bus import open_session
+from shapeform.runtime.config import BusConfig
+from shapeform.runtime.errors import BusOpenError
 
 from shapeform.tls import prepare_tls
+from tests.app.fleet import SCENARIOS
 from tests.helpers import Child, free_port, shapeform_cmd
-from tests.runtime.fleet import SCENARIOS
 
 pytestmark = pytest.mark.skipif(shutil.which("openssl") is None, reason="needs the openssl command")
 

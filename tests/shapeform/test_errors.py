@@ -3,7 +3,7 @@
 Every exception class shapeform defines derives from ``shapeform.errors.ShapeformError``;
 the input errors also from ``ValueError``; no package raises a bare ``ValueError`` /
 ``TypeError`` / ``RuntimeError`` for input; ``shapeform.cli.main`` turns any escaped
-ShapeformError into exit 2 and one line.
+ShapeformError into one line and exit 2 (bad input) or 1 (a run that failed).
 """
 
 from __future__ import annotations
@@ -21,11 +21,13 @@ from shapeform.errors import ShapeformError
 
 ROOT = Path(__file__).resolve().parents[2]
 PACKAGE_DIRS = ("agent", "bridge", "coordinator", "formation", "localizer", "protocols",
-                "recorder", "scenario", "shapeform")  # fmt: skip
+                "recorder", "runtime", "scenario", "shapeform", "viewer")  # fmt: skip
 #: The one base of each package (module, class).
 BASES = {
     "shapeform.formation.errors": "FormationError",
     "shapeform.protocols.errors": "ProtocolError",
+    "shapeform.runtime.errors": "BusError",
+    "shapeform.viewer.errors": "ViewerError",
     "shapeform.scenario.errors": "ScenarioError",
     "shapeform.agent.errors": "AgentError",
     "shapeform.coordinator.errors": "CoordinatorError",
@@ -144,14 +146,17 @@ def test_the_named_input_errors_are_shapeform_value_errors():
 
 
 @pytest.mark.parametrize(
-    "module, name",
-    [("shapeform.formation.errors", "FormationError"), ("shapeform.bridge.errors", "BridgeError"),
-     ("shapeform.recorder.errors", "CorruptRecordingError"), ("shapeform.errors", "UsageError"),
-     ("shapeform.launcher", "LaunchError")],
+    "module, name, code",
+    [("shapeform.formation.errors", "FormationError", 2),
+     ("shapeform.recorder.errors", "CorruptRecordingError", 2),
+     ("shapeform.errors", "UsageError", 2), ("shapeform.runtime.errors", "BusConfigError", 2),
+     ("shapeform.bridge.errors", "BridgeError", 1), ("shapeform.launcher", "LaunchError", 1),
+     ("shapeform.runtime.errors", "BusOpenError", 1)],
 )  # fmt: skip
-def test_the_cli_turns_any_shapeform_error_into_exit_2_and_one_line(
-    monkeypatch, capsys, module, name
+def test_the_cli_turns_any_shapeform_error_into_one_line_and_2_for_bad_input_else_1(
+    monkeypatch, capsys, module, name, code
 ):
+    """Exit 2 for bad input (the ValueErrors), 1 for a run that failed (bus, launch, peer)."""
     error = getattr(importlib.import_module(module), name)
 
     def explode(_args: object) -> int:
@@ -160,7 +165,7 @@ def test_the_cli_turns_any_shapeform_error_into_exit_2_and_one_line(
     import shapeform.commands.simulate as simulate
 
     monkeypatch.setattr(simulate, "run_simulate", explode)
-    assert cli.main(["simulate", "paper-e1"]) == 2
+    assert cli.main(["simulate", "paper-e1"]) == code
     captured = capsys.readouterr()
     assert captured.err == "shapeform: error: first line; second line\n"
     assert captured.out == ""

@@ -1,6 +1,6 @@
 """A terminal or pipe that stops taking lines never blocks a shapeform process.
 
-``shapeform.logs`` (every process's log lines) and ``shapeform.terminal`` (``up``'s echo of
+``shapeform.runtime.logs`` (every process's log lines) and ``shapeform.terminal`` (``up``'s echo of
 its children and its progress line) write from threads of their own. Checked against a real
 pipe that nobody reads (a paused terminal): 1 MB of log lines, sixteen times the pipe's
 64 KB, and the process still finishes; the same lines through a plain ``StreamHandler``
@@ -23,7 +23,7 @@ from shapeform.terminal import TerminalWriter
 LINES = 20_000  # x 50 bytes: 1 MB
 _LOGGER = f"""
 import logging, sys
-from shapeform import logs
+from shapeform.runtime import logs
 if sys.argv[1] == "background":
     logs.configure(background=True)
 else:

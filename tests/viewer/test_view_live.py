@@ -17,16 +17,16 @@ import numpy as np
 import pytest
 import zenoh
 from shapeform.formation.simulate import simulate_euler
-from shapeform.protocols.bus import open_session
-from shapeform.protocols.config import BusConfig
 from shapeform.protocols.keys import all_agents_wildcard
+from shapeform.runtime.bus import open_session
+from shapeform.runtime.config import BusConfig
 from shapeform.scenario import load_scenario
 from shapeform.scenario.law import law_for
 from shapeform.viewer import outputs
 
+from tests.app.fleet import SCENARIOS
 from tests.helpers import Child, free_port, shapeform_cmd, wait_until
 from tests.latency import LatencyProbe
-from tests.runtime.fleet import SCENARIOS
 from tests.viewer.fgclient import FoxgloveClient
 from tests.viewer.hostile import Hostiles
 

@@ -17,8 +17,8 @@ from shapeform.viewer.endpoint import Endpoint, parse_endpoint
 from shapeform.viewer.errors import ViewConfigError
 from shapeform.viewer.model import FleetView, desired_overlay, scenario_view
 
+from tests.app.fleet import SCENARIOS
 from tests.recorder.foxglove_decode import proto_decoder
-from tests.runtime.fleet import SCENARIOS
 
 SC = load_scenario(SCENARIOS / "paper-e1.toml")
 HASH = SC.hash

@@ -16,8 +16,8 @@ import pytest
 from shapeform.recorder.reader import read_run
 from shapeform.viewer import outputs
 
+from tests.app.fleet import SCENARIOS
 from tests.helpers import Child, free_port, shapeform_cmd, wait_until
-from tests.runtime.fleet import SCENARIOS
 from tests.viewer.fgclient import FoxgloveClient
 
 pytestmark = pytest.mark.slow
