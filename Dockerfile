@@ -49,6 +49,7 @@ COPY coordinator ./coordinator
 COPY localizer ./localizer
 COPY bridge ./bridge
 COPY recorder ./recorder
+COPY recording ./recording
 COPY viewer ./viewer
 COPY shapeform ./shapeform
 COPY scenarios ./scenarios

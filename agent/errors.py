@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from shapeform.errors import ShapeformError
 
-__all__ = ["AgentError", "AgentConfigError", "VehicleError", "BearingSensorError"]
+__all__ = ["AgentError", "AgentConfigError", "VehicleError"]
 
 
 class AgentError(ShapeformError):
@@ -17,8 +17,3 @@ class AgentConfigError(AgentError, ValueError):
 
 class VehicleError(AgentError, ValueError):
     """A vehicle was asked for something it cannot do (non-finite velocity, negative time)."""
-
-
-class BearingSensorError(AgentError, ValueError):
-    """Bad sensor configuration or input: non-finite position, sigma <= 0, rate <= 0, or the
-    vehicle on the target (no bearing exists)."""

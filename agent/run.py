@@ -14,11 +14,11 @@ import math
 from typing import TYPE_CHECKING, TypeVar
 
 import zenoh
-from shapeform.agent.bearing_sensor import BearingSensor
 from shapeform.agent.core import AgentCore, Inputs, gains_problem
-from shapeform.agent.errors import BearingSensorError
 from shapeform.agent.mavlink_vehicle import open_vehicle
 from shapeform.agent.vehicle import Vehicle, make_vehicle
+from shapeform.formation.errors import BearingSensorError
+from shapeform.formation.sensing import BearingSensor
 from shapeform.protocols.codec import Inbox
 from shapeform.protocols.keys import (
     agent_sender,

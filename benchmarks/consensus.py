@@ -263,7 +263,7 @@ def _up(
 
 
 def _recorded(path: Path, n: int, ticks: int) -> dict[str, Any]:
-    from shapeform.recorder import read_run
+    from shapeform.recording import read_run
 
     run = read_run(path)
     count: Counter[str] = Counter()

@@ -35,8 +35,9 @@ _HERE = Path(__file__).resolve().parent
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _HERE]
 
 from shapeform.protocols import codec, keys, messages  # noqa: E402
-from shapeform.recorder import Recorder, RunWriter, read_run  # noqa: E402
+from shapeform.recorder import Recorder  # noqa: E402
 from shapeform.recorder.process import classify, header  # noqa: E402
+from shapeform.recording import RunWriter, read_run  # noqa: E402
 
 sys.path.append(str(_HERE))  # the sibling module, now that `recorder` is imported
 from recorder_zenoh import ZenohSource  # noqa: E402

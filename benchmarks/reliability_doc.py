@@ -52,7 +52,7 @@ recomputes from the docs/RELIABILITY.json that run wrote (read back from git).
 * The recorder's Foxglove view drew every State whose header it could read: a forged,
   replayed or foreign State moved an agent's pose (the recording itself was right). Found by
   the recorder fuzz (tests/reliability/test_recorder_fuzz.py, which fails before the fix); the
-  view now draws only States that pass the agents' own `Inbox` (`recorder/positions.py`
+  view now draws only States that pass the agents' own `Inbox` (`recording/positions.py`
   `StatePositions`), and still records every payload byte for byte.
 * The soak harness gave its children the campaign's 300 s lifetime, so the 30-minute soak
   lost every process at 5 minutes (tests/reliability/soak.py: children now live as long as

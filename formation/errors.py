@@ -20,6 +20,7 @@ __all__ = [
     "FinalScaleUnreachableError",
     "IntegrationError",
     "DegenerateGeometryError",
+    "BearingSensorError",
 ]
 
 
@@ -62,3 +63,8 @@ class IntegrationError(FormationError):
 
 class DegenerateGeometryError(FormationError):
     """The law is undefined at these positions (every agent at one point: ``s_D = 0``)."""
+
+
+class BearingSensorError(FormationError):
+    """Bad sensor configuration or input: non-finite position, sigma <= 0, rate <= 0, or the
+    vehicle on the target (no bearing exists)."""

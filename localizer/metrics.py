@@ -9,7 +9,7 @@
 
 :func:`target_metrics` reads them off the last ``Estimate`` a run published (``up``,
 ``analyze``). :func:`reference_fields` produces that last Estimate body in-process for a
-trajectory: each agent's :class:`agent.bearing_sensor.BearingSensor` measures at every
+trajectory: each agent's :class:`formation.sensing.BearingSensor` measures at every
 due tick, in tick order, and the localizer's own estimator fuses them. Same seeds, same
 schedule, same positions: a lockstep run (which equals Euler) gives the same numbers.
 """
@@ -22,7 +22,8 @@ from typing import Any
 
 import msgspec
 import numpy as np
-from shapeform.agent.bearing_sensor import BearingSensor, BearingSensorError
+from shapeform.formation.errors import BearingSensorError
+from shapeform.formation.sensing import BearingSensor
 from shapeform.localizer.estimator import DEFAULT_BLOCK, BlockFusion, estimate_fields
 from shapeform.localizer.grouping import TickBearings
 from shapeform.protocols.messages import Estimate

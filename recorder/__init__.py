@@ -1,38 +1,12 @@
-"""The recorder: every bus sample into one MCAP file, and reading such files back
-(DESIGN.md §2 and §3, "MCAP").
+"""The recorder and replay processes (DESIGN.md §2 "recorder"): every bus sample into one
+MCAP file (``shapeform record``), and a recording back onto a bus (``shapeform replay``).
 
-Modules, one job each: `writer` (RunWriter over mcap's Writer), `core` (Recorder: queue
-and writer thread), `gaps` (per-sender sequence gaps), `positions` (the Foxglove position
-view, from authentic States), `foxglove` (its messages, on the Foxglove SDK's schemas),
-`reader` and `salvage` (reading whole and cut files), `names` (names stored in the file).
-On the bus (these import ``zenoh``): `process` (``shapeform record``, with `classify` and
-`header`, what a key carries and a payload's header says) and `replay` (``shapeform replay``).
+Modules: `core` (Recorder: a queue and a writer thread, no bus), `process` (``shapeform
+record``, with `classify` and `header`: what a key carries and a payload's header says),
+`replay` (``shapeform replay``), `errors`. The file format itself is ``recording``.
 """
 
 from shapeform.recorder.core import Recorder, RecorderStats
-from shapeform.recorder.errors import (
-    ChannelError,
-    NotAnMcapFileError,
-    RecorderError,
-    WriterStateError,
-)
-from shapeform.recorder.gaps import GapCounter, GapReport
-from shapeform.recorder.positions import PoseTracker
-from shapeform.recorder.reader import RunFile, RunMessage, read_run
-from shapeform.recorder.writer import RunWriter
+from shapeform.recorder.errors import RecorderError
 
-__all__ = [
-    "Recorder",
-    "RecorderStats",
-    "RunWriter",
-    "GapCounter",
-    "GapReport",
-    "PoseTracker",
-    "RunFile",
-    "RunMessage",
-    "read_run",
-    "RecorderError",
-    "ChannelError",
-    "NotAnMcapFileError",
-    "WriterStateError",
-]
+__all__ = ["Recorder", "RecorderStats", "RecorderError"]

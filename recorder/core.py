@@ -30,16 +30,16 @@ from dataclasses import dataclass
 from types import TracebackType
 from typing import Any
 
-from shapeform.recorder.errors import RecordConfigError, WriterStateError
-from shapeform.recorder.gaps import DEFAULT_WINDOW, GapCounter
-from shapeform.recorder.names import (
+from shapeform.recording.errors import RecordConfigError, WriterStateError
+from shapeform.recording.gaps import DEFAULT_WINDOW, GapCounter
+from shapeform.recording.names import (
     CHANNEL_META_DERIVED,
     CHANNEL_META_UNCLASSIFIED,
     META_GAPS,
     META_RUN,
 )
-from shapeform.recorder.positions import DerivedMessage, PoseTracker
-from shapeform.recorder.writer import RunWriter
+from shapeform.recording.positions import DerivedMessage, PoseTracker
+from shapeform.recording.writer import RunWriter
 
 __all__ = [
     "Recorder",
@@ -93,7 +93,7 @@ class Recorder:
         writer: a started `RunWriter`; the recorder closes it in `close()`.
         classify: see `Classifier`.
         header: see `HeaderReader`.
-        positions: optional Foxglove view (`recorder.positions.pose_tracker`).
+        positions: optional Foxglove view (`recording.positions.pose_tracker`).
         clock: receive-time clock (ns since the Unix epoch) for `on_sample` without
             `recv_ns`.
         max_queue: samples queued before `on_sample` drops.

@@ -31,9 +31,9 @@ import zenoh
 from shapeform.protocols import keys, messages
 from shapeform.protocols.keys import fleet_wildcard, validate_fleet
 from shapeform.recorder.core import DEFAULT_MAX_QUEUE, Recorder, RecorderStats
-from shapeform.recorder.errors import RecordConfigError
-from shapeform.recorder.positions import pose_tracker
-from shapeform.recorder.writer import RunWriter
+from shapeform.recording.errors import RecordConfigError
+from shapeform.recording.positions import pose_tracker
+from shapeform.recording.writer import RunWriter
 from shapeform.runtime.bus import declare_liveliness, open_session
 from shapeform.runtime.config import BusConfig
 from shapeform.runtime.lifecycle import StopFlag, stop_on_signals

@@ -30,7 +30,7 @@ from typing import TextIO
 import zenoh
 from shapeform.protocols.keys import PREFIX, validate_fleet
 from shapeform.recorder.errors import RecorderError
-from shapeform.recorder.reader import RunFile, read_run
+from shapeform.recording.reader import RunFile, read_run, recorded_fleet
 from shapeform.runtime.bus import open_session
 from shapeform.runtime.config import BusConfig
 from shapeform.runtime.lifecycle import StopFlag, stop_on_signals
@@ -40,7 +40,6 @@ __all__ = [
     "ReplayConfig",
     "ReplayError",
     "ReplayReport",
-    "recorded_fleet",
     "target_fleet",
     "rewrite_key",
     "replay_pass",
@@ -90,26 +89,6 @@ class ReplayReport:
     @property
     def total(self) -> int:
         return sum(self.counts.values())
-
-
-def recorded_fleet(run: RunFile) -> str:
-    """The fleet a file recorded: stored with the scenario, else the one fleet its topics
-    share. Raises ReplayError when neither says."""
-    stored = run.scenario.fleet if run.scenario is not None else None
-    if stored:
-        return validate_fleet(stored)
-    fleets = {
-        parts[1]
-        for c in run.channels
-        if not c.derived and len(parts := c.topic.split("/")) > 2 and parts[0] == PREFIX
-    }
-    if len(fleets) != 1:
-        raise ReplayError(
-            f"{run.path}: cannot tell the recorded fleet: no fleet stored with the scenario "
-            f"and the topics name {len(fleets)} fleets ({', '.join(sorted(fleets)) or 'none'}), "
-            "not one"
-        )
-    return validate_fleet(fleets.pop())
 
 
 def target_fleet(

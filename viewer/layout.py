@@ -22,7 +22,7 @@ from importlib.resources import files
 from pathlib import Path
 from typing import Any
 
-from shapeform.recorder.foxglove import FRAME_ID
+from shapeform.recording.foxglove import FRAME_ID
 from shapeform.viewer import outputs
 
 __all__ = ["LAYOUT_NAME", "layout", "layout_json", "layout_path", "message_paths"]

@@ -26,7 +26,7 @@ import msgspec
 import numpy as np
 from shapeform.formation.metrics import shape_error
 from shapeform.protocols.messages import Command, Estimate, FlightStatus, Gains, Message, State
-from shapeform.recorder import foxglove
+from shapeform.recording import foxglove
 from shapeform.viewer import outputs as out
 
 __all__ = ["FleetView", "ViewFrame", "ScenarioView", "scenario_view", "desired_overlay", "SIGMAS"]

@@ -1,6 +1,6 @@
 """The view's own channels: what Foxglove plots and tabulates, as JSON with a JSON Schema
 (DESIGN.md §1 for the quantities). The 3D channels are the Foxglove SDK's well-known
-messages (``recorder.foxglove``); these are shapeform's, named ``shapeform.View*``.
+messages (``recording.foxglove``); these are shapeform's, named ``shapeform.View*``.
 
 Every number is finite or null (JSON has no NaN): null means "not known yet".
 """

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 from typing import Any, TextIO
 
 from shapeform.protocols.codec import Inbox
-from shapeform.recorder.reader import RunFile
+from shapeform.recording.reader import RunFile
 from shapeform.runtime.lifecycle import StopFlag, stop_on_signals
 from shapeform.viewer.endpoint import DEFAULT_RATE_HZ, MAX_RATE_HZ, Endpoint
 from shapeform.viewer.errors import ViewConfigError

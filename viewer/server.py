@@ -17,7 +17,7 @@ from collections.abc import Sequence
 from types import TracebackType
 
 import foxglove
-from shapeform.recorder import foxglove as fx
+from shapeform.recording import foxglove as fx
 from shapeform.viewer import outputs as out
 from shapeform.viewer.endpoint import Endpoint
 from shapeform.viewer.errors import ViewConfigError

@@ -32,11 +32,10 @@ from shapeform.protocols.messages import (
     State,
     Status,
 )
-from shapeform.recorder.errors import RecorderError
-from shapeform.recorder.gaps import GapCounter, GapReport
-from shapeform.recorder.reader import RunFile, read_run
-from shapeform.recorder.replay import ReplayError, recorded_fleet
-from shapeform.recorder.salvage import MAGIC
+from shapeform.recording.errors import FleetUnknownError, RecordingError
+from shapeform.recording.gaps import GapCounter, GapReport
+from shapeform.recording.reader import RunFile, read_run, recorded_fleet
+from shapeform.recording.salvage import MAGIC
 from shapeform.scenario import Scenario, ScenarioError, parse_scenario
 
 __all__ = ["Recording", "load_recording", "scenario_of", "check_recording_path"]
@@ -104,7 +103,7 @@ def scenario_of(run: RunFile) -> Scenario:
 def _fleet(run: RunFile) -> str:
     try:
         return recorded_fleet(run)
-    except (ReplayError, ValueError) as exc:
+    except (FleetUnknownError, ValueError) as exc:
         raise AnalysisError(str(exc)) from None
 
 
@@ -180,7 +179,7 @@ def load_recording(path: str | os.PathLike[str]) -> Recording:
     p = check_recording_path(path)
     try:
         run = read_run(p)
-    except RecorderError as exc:  # not MCAP; the message names the file
+    except RecordingError as exc:  # not MCAP; the message names the file
         raise AnalysisError(str(exc)) from None
     except OSError as exc:
         raise AnalysisError(f"{p}: cannot read the recording: {exc.strerror or exc}") from None
@@ -189,5 +188,5 @@ def load_recording(path: str | os.PathLike[str]) -> Recording:
     rec = Recording(run=run, scenario=scenario_of(run), fleet=_fleet(run))
     try:
         return collect(rec)
-    except RecorderError as exc:  # a record that became unreadable after the file was opened
+    except RecordingError as exc:  # a record that became unreadable after the file was opened
         raise AnalysisError(str(exc)) from None

@@ -13,8 +13,8 @@ import numpy as np
 from shapeform.formation.localization import fisher_determinant
 from shapeform.formation.simulate import Trajectory, simulate_euler
 from shapeform.protocols import codec, keys, messages
-from shapeform.recorder import RunWriter
 from shapeform.recorder.process import classify
+from shapeform.recording import RunWriter
 from shapeform.scenario import Scenario, load_scenario
 from shapeform.scenario.law import law_for
 

@@ -11,7 +11,7 @@ import math
 import pytest
 from shapeform.formation.metrics import run_metrics
 from shapeform.formation.simulate import trajectory_from_samples
-from shapeform.recorder import RunWriter
+from shapeform.recording import RunWriter
 from shapeform.scenario.law import law_for
 
 from shapeform import cli

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import json
 
-from shapeform.recorder import read_run
+from shapeform.recording import read_run
 
 from shapeform import cli
 from tests.helpers import REPO, shapeform_cmd

@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 import pytest
 from shapeform.protocols import keys
-from shapeform.recorder.reader import read_run
+from shapeform.recording.reader import read_run
 from shapeform.runtime.bus import open_session
 from shapeform.runtime.config import BusConfig
 from shapeform.scenario import Scenario, load_scenario

@@ -1,7 +1,7 @@
 """`shapeform localizer` as a real process behind a real Python Zenoh router (loopback).
 
 A test client publishes Bearings of three agents for a known target (seeded noise from
-agent.bearing_sensor) and subscribes to the Estimates and Statuses. Checked: estimates
+formation.sensing) and subscribes to the Estimates and Statuses. Checked: estimates
 per tick in order, instantaneous and fused errors consistent with the reported
 covariances, unobservable geometry flagged with a reason and null numbers, the grace
 rule, garbage / NaN / forged / foreign bearings dropped and counted without a crash,
@@ -19,7 +19,7 @@ from contextlib import ExitStack
 import numpy as np
 import pytest
 from scipy.stats import chi2
-from shapeform.agent.bearing_sensor import BearingSensor
+from shapeform.formation.sensing import BearingSensor
 from shapeform.protocols.codec import Inbox, Stamper, encode
 from shapeform.protocols.keys import bearing_key, estimate_key, localizer_status_key
 from shapeform.protocols.messages import Bearing, Estimate, Status

@@ -30,6 +30,7 @@ PACKAGES = (
     "localizer",
     "protocols",
     "recorder",
+    "recording",
     "runtime",
     "scenario",
     "scenarios",

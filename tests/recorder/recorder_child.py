@@ -13,7 +13,8 @@ import sys
 import threading
 import time
 
-from shapeform.recorder import PoseTracker, Recorder, RunWriter
+from shapeform.recorder import Recorder
+from shapeform.recording import PoseTracker, RunWriter
 from shapeform.runtime.lifecycle import stop_on_signals
 
 from tests.recorder.recorder_helpers import (

@@ -11,7 +11,7 @@ import time
 import pytest
 from mcap.reader import make_reader
 from shapeform.protocols import codec, keys, messages
-from shapeform.recorder import read_run
+from shapeform.recording import read_run
 from shapeform.runtime.bus import Publisher, alive_senders, open_session
 from shapeform.runtime.config import BusConfig
 from shapeform.scenario import load_scenario

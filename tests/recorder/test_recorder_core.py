@@ -7,16 +7,9 @@ import threading
 import time
 
 import pytest
-from shapeform.recorder import (
-    PoseTracker,
-    Recorder,
-    RunWriter,
-    WriterStateError,
-    foxglove,
-    read_run,
-)
+from shapeform.recorder import Recorder
+from shapeform.recording import PoseTracker, RunWriter, WriterStateError, foxglove, read_run
 
-from tests.recorder.foxglove_decode import read_views
 from tests.recorder.recorder_helpers import (
     FakeClock,
     classify,
@@ -24,6 +17,7 @@ from tests.recorder.recorder_helpers import (
     position_of,
     state_payload,
 )
+from tests.recording.foxglove_decode import read_views
 
 T0 = 1_700_000_000_000_000_000
 FLEET = "shapeform/f1"

@@ -13,16 +13,15 @@ import time
 import pytest
 import zenoh
 from shapeform.protocols import codec, keys, messages
-from shapeform.recorder import RunWriter, read_run
 from shapeform.recorder.process import classify
 from shapeform.recorder.replay import (
     ReplayError,
     ReplayReport,
-    recorded_fleet,
     replay_pass,
     rewrite_key,
     target_fleet,
 )
+from shapeform.recording import RunWriter, read_run, recorded_fleet
 from shapeform.runtime.bus import open_session
 from shapeform.runtime.config import BusConfig
 from shapeform.runtime.lifecycle import StopFlag

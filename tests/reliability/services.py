@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 import psutil
-from shapeform.recorder import read_run
+from shapeform.recording import read_run
 
 from tests.helpers import shapeform_cmd, spawn, wait_until
 from tests.reliability.campaign import CHILD_TIMEOUT, Run

@@ -23,11 +23,12 @@ from hypothesis import strategies as st
 from mcap.reader import make_reader
 from shapeform.protocols.codec import encode
 from shapeform.protocols.keys import PREFIX
-from shapeform.recorder import Recorder, RunWriter, foxglove, read_run
-from shapeform.recorder.positions import pose_tracker
+from shapeform.recorder import Recorder
 from shapeform.recorder.process import SampleSink, classify, header
+from shapeform.recording import RunWriter, foxglove, read_run
+from shapeform.recording.positions import pose_tracker
 
-from tests.recorder.foxglove_decode import proto_decoder
+from tests.recording.foxglove_decode import proto_decoder
 from tests.reliability.fuzz_harness import FLEET, Stream, _Sample, scenario
 from tests.reliability.garbage import garbage
 

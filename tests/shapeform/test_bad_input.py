@@ -8,7 +8,7 @@ import os
 from pathlib import Path
 
 import pytest
-from shapeform.recorder import RunWriter
+from shapeform.recording import RunWriter
 
 from shapeform import cli
 from tests.analysis.synthetic import euler_reference, write_synthetic
@@ -117,7 +117,7 @@ def test_a_corrupt_chunk_of_a_whole_file_is_skipped_and_reported(tmp_path, capsy
     path = tmp_path / "many.mcap"
     write_synthetic(path, scenario, traj)
     # rewrite it with many small chunks, then break one in the middle
-    from shapeform.recorder import read_run
+    from shapeform.recording import read_run
 
     run = read_run(path)
     small = tmp_path / "small.mcap"

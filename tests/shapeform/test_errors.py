@@ -21,7 +21,7 @@ from shapeform.errors import ShapeformError
 
 ROOT = Path(__file__).resolve().parents[2]
 PACKAGE_DIRS = ("agent", "bridge", "coordinator", "formation", "localizer", "protocols",
-                "recorder", "runtime", "scenario", "shapeform", "viewer")  # fmt: skip
+                "recorder", "recording", "runtime", "scenario", "shapeform", "viewer")  # fmt: skip
 #: The one base of each package (module, class).
 BASES = {
     "shapeform.formation.errors": "FormationError",
@@ -34,6 +34,7 @@ BASES = {
     "shapeform.localizer.errors": "LocalizerError",
     "shapeform.bridge.errors": "BridgeError",
     "shapeform.recorder.errors": "RecorderError",
+    "shapeform.recording.errors": "RecordingError",
     "shapeform.analysis.errors": "AnalysisError",
 }
 #: Bare built-in raises still in the tree, with the reason each is not an input error.
@@ -89,10 +90,12 @@ def test_scenario_error_lives_in_the_scenario_errors_module():
     assert issubclass(ScenarioError, ValueError)
 
 
-def test_bearing_sensor_error_is_an_agent_input_error():
-    from shapeform.agent.errors import AgentError, BearingSensorError
+def test_bearing_sensor_error_is_a_formation_input_error():
+    from shapeform.formation.errors import BearingSensorError, FormationError
 
-    assert issubclass(BearingSensorError, AgentError) and issubclass(BearingSensorError, ValueError)
+    assert issubclass(BearingSensorError, FormationError) and issubclass(
+        BearingSensorError, ValueError
+    )
 
 
 def test_the_never_raised_arm_and_fly_error_is_gone():
@@ -128,8 +131,8 @@ def test_the_named_input_errors_are_shapeform_value_errors():
     from shapeform.bridge.errors import PacketError
     from shapeform.bridge.packets import PacketEncoder
     from shapeform.formation import FormationError, LawSpec
-    from shapeform.recorder import RunWriter
-    from shapeform.recorder.errors import RecordConfigError
+    from shapeform.recording import RunWriter
+    from shapeform.recording.errors import RecordConfigError
 
     with pytest.raises(FormationError, match="scale mode must be one of"):
         LawSpec(mode="sideways")
@@ -148,7 +151,7 @@ def test_the_named_input_errors_are_shapeform_value_errors():
 @pytest.mark.parametrize(
     "module, name, code",
     [("shapeform.formation.errors", "FormationError", 2),
-     ("shapeform.recorder.errors", "CorruptRecordingError", 2),
+     ("shapeform.recording.errors", "CorruptRecordingError", 2),
      ("shapeform.errors", "UsageError", 2), ("shapeform.runtime.errors", "BusConfigError", 2),
      ("shapeform.bridge.errors", "BridgeError", 1), ("shapeform.launcher", "LaunchError", 1),
      ("shapeform.runtime.errors", "BusOpenError", 1)],

@@ -22,7 +22,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
-from tests.recorder.foxglove_decode import proto_decoder
+from tests.recording.foxglove_decode import proto_decoder
 
 __all__ = ["SUBPROTOCOL", "Received", "FoxgloveClient", "handshake", "send_frame"]
 

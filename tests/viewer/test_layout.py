@@ -8,7 +8,7 @@ import json
 import re
 
 import pytest
-from shapeform.recorder.foxglove import FRAME_ID
+from shapeform.recording.foxglove import FRAME_ID
 from shapeform.viewer import layout, outputs
 
 

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from shapeform.protocols.codec import Stamper
 from shapeform.protocols.messages import Command, Estimate, FlightStatus, Gains, State
-from shapeform.recorder import foxglove
+from shapeform.recording import foxglove
 from shapeform.scenario import load_scenario
 from shapeform.viewer import outputs
 from shapeform.viewer.endpoint import Endpoint, parse_endpoint
@@ -18,7 +18,7 @@ from shapeform.viewer.errors import ViewConfigError
 from shapeform.viewer.model import FleetView, desired_overlay, scenario_view
 
 from tests.app.fleet import SCENARIOS
-from tests.recorder.foxglove_decode import proto_decoder
+from tests.recording.foxglove_decode import proto_decoder
 
 SC = load_scenario(SCENARIOS / "paper-e1.toml")
 HASH = SC.hash

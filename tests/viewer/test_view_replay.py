@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from shapeform.recorder.reader import read_run
+from shapeform.recording.reader import read_run
 from shapeform.viewer import outputs
 
 from tests.app.fleet import SCENARIOS

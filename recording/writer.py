@@ -29,8 +29,8 @@ from types import TracebackType
 from typing import IO, Any
 
 from mcap.writer import CompressionType, Writer
-from shapeform.recorder.errors import ChannelError, RecordConfigError, WriterStateError
-from shapeform.recorder.names import (
+from shapeform.recording.errors import ChannelError, RecordConfigError, WriterStateError
+from shapeform.recording.names import (
     MESSAGE_ENCODING,
     META_RUN,
     META_SCENARIO,
@@ -236,7 +236,7 @@ class RunWriter:
         metadata: Mapping[str, str] | None = None,
     ) -> int:
         """`register_channel` for a channel that is not JSON: the recorder's Foxglove views
-        (protobuf on the Foxglove SDK's schemas, ``recorder.foxglove``). Registering a topic
+        (protobuf on the Foxglove SDK's schemas, ``recording.foxglove``). Registering a topic
         again with the same schema returns the cached id; with another raises `ChannelError`."""
         data = bytes(schema_data)
         cached = self._topics.get(topic)

@@ -6,8 +6,8 @@ import json
 
 import pytest
 from mcap.reader import make_reader
-from shapeform.recorder import ChannelError, RunWriter, WriterStateError, read_run
-from shapeform.recorder.names import (
+from shapeform.recording import ChannelError, RunWriter, WriterStateError, read_run
+from shapeform.recording.names import (
     META_RUN,
     META_SCENARIO,
     SCENARIO_ATTACHMENT,

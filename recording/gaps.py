@@ -24,7 +24,7 @@ import json
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 
-from shapeform.recorder.errors import RecordConfigError
+from shapeform.recording.errors import RecordConfigError
 
 __all__ = ["GapCounter", "GapReport", "StreamGaps", "DEFAULT_WINDOW"]
 

@@ -31,7 +31,7 @@ from mcap.exceptions import EndOfFile, McapError
 from mcap.opcode import Opcode
 from mcap.records import Attachment, Channel, Chunk, McapRecord, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
-from shapeform.recorder.errors import NotAnMcapFileError
+from shapeform.recording.errors import NotAnMcapFileError
 
 __all__ = [
     "MAGIC",

@@ -7,9 +7,9 @@ from __future__ import annotations
 import math
 
 import pytest
-from shapeform.recorder import foxglove
+from shapeform.recording import foxglove
 
-from tests.recorder.foxglove_decode import proto_decoder
+from tests.recording.foxglove_decode import proto_decoder
 
 
 def _decode(schema: foxglove.WellKnownSchema, message: object):

@@ -10,19 +10,34 @@ Measurement schedule (``[target] rate_hz``): ``None`` means one bearing every co
 otherwise a bearing is due at tick ``k`` when a new sensor period starts in
 ``[k dt, (k+1) dt)``, i.e. ``floor(k dt rate) > floor((k-1) dt rate)``, and always at tick 0.
 A sensor rate at or above the control rate therefore measures every tick. Pure: no bus,
-no clock; the agent process calls it and publishes ``agent/<i>/bearing``.
+no clock; the agent process calls it and publishes ``agent/<i>/bearing``, and the
+localizer's metrics replay the same noise (one copy, here, below both).
 """
 
 from __future__ import annotations
 
 import math
+from typing import Protocol
 
 import numpy as np
-from shapeform.agent.errors import BearingSensorError
+from shapeform.formation.errors import BearingSensorError
 from shapeform.formation.localization import bearings, wrap_angle
-from shapeform.scenario.model import TargetConfig
 
-__all__ = ["BearingSensor"]
+__all__ = ["BearingSensor", "TargetLike"]
+
+
+class TargetLike(Protocol):
+    """What :meth:`BearingSensor.from_target` reads (the scenario's ``[target]`` table)."""
+
+    @property
+    def position(self) -> tuple[float, float]: ...
+    @property
+    def bearing_noise_deg(self) -> float: ...
+    @property
+    def seed(self) -> int: ...
+    @property
+    def rate_hz(self) -> float | None: ...
+
 
 #: Slack (in sensor periods) so that ``k dt rate`` landing on an integer in floating point
 #: (e.g. 0.1 * 10 = 0.9999...) still counts as the start of a period.
@@ -75,7 +90,7 @@ class BearingSensor:
         self._rng = np.random.default_rng([seed, agent_id])
 
     @classmethod
-    def from_target(cls, cfg: TargetConfig, *, agent_id: int) -> BearingSensor:
+    def from_target(cls, cfg: TargetLike, *, agent_id: int) -> BearingSensor:
         """The sensor the scenario's ``[target]`` table describes, for agent ``agent_id``."""
         return cls(
             cfg.position,

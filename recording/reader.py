@@ -5,7 +5,7 @@ A file that ends with a valid footer is read through mcap's indexed reader
 chunks are decompressed and CRC-checked once at open, since mcap checks them only while
 iterating, where an error could not be reported as a skipped chunk. A file without a
 footer (the recorder was killed), or whose summary or chunks are damaged, is read by
-`recorder.salvage`: every message of every good chunk, in log-time order, with
+`recording.salvage`: every message of every good chunk, in log-time order, with
 ``truncated=True`` (no footer) and the number of unreadable bytes, or ``corrupt_chunks``;
 `RunFile.cut_notice()` is the sentence to print. Bytes that are no MCAP at all raise
 `NotAnMcapFileError`; anything else unreadable met later raises `CorruptRecordingError`
@@ -27,10 +27,15 @@ import msgspec
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.records import Attachment, Channel, Message, Metadata, Schema
-from shapeform.recorder import salvage
-from shapeform.recorder.errors import CorruptRecordingError, NotAnMcapFileError
-from shapeform.recorder.gaps import GapReport
-from shapeform.recorder.names import (
+from shapeform.protocols.keys import PREFIX, validate_fleet
+from shapeform.recording import salvage
+from shapeform.recording.errors import (
+    CorruptRecordingError,
+    FleetUnknownError,
+    NotAnMcapFileError,
+)
+from shapeform.recording.gaps import GapReport
+from shapeform.recording.names import (
     CHANNEL_META_DERIVED,
     META_GAPS,
     META_RUN,
@@ -45,6 +50,7 @@ __all__ = [
     "ChannelInfo",
     "ScenarioInfo",
     "AttachmentInfo",
+    "recorded_fleet",
 ]
 
 _FOOTER_RECORD = 1 + 8 + 20  # opcode, length, summary_start u64, summary_offset_start u64, crc u32
@@ -335,3 +341,23 @@ def _metadata(records: list[Metadata]) -> dict[str, dict[str, str]]:
 
 def _attachments(records: list[Attachment]) -> tuple[AttachmentInfo, ...]:
     return tuple(AttachmentInfo(a.name, a.media_type, a.log_time, a.data) for a in records)
+
+
+def recorded_fleet(run: RunFile) -> str:
+    """The fleet a file recorded: stored with the scenario, else the one fleet its topics
+    share. Raises FleetUnknownError when neither says."""
+    stored = run.scenario.fleet if run.scenario is not None else None
+    if stored:
+        return validate_fleet(stored)
+    fleets = {
+        parts[1]
+        for c in run.channels
+        if not c.derived and len(parts := c.topic.split("/")) > 2 and parts[0] == PREFIX
+    }
+    if len(fleets) != 1:
+        raise FleetUnknownError(
+            f"{run.path}: cannot tell the recorded fleet: no fleet stored with the scenario "
+            f"and the topics name {len(fleets)} fleets ({', '.join(sorted(fleets)) or 'none'}), "
+            "not one"
+        )
+    return validate_fleet(fleets.pop())

@@ -7,7 +7,7 @@ import signal
 
 import pytest
 from mcap.reader import make_reader
-from shapeform.recorder import NotAnMcapFileError, RunWriter, read_run
+from shapeform.recording import NotAnMcapFileError, RunWriter, read_run
 
 from tests.helpers import PYTHON, wait_until
 from tests.recorder.recorder_helpers import SCENARIO_TOML, STATE_SCHEMA, state_payload

@@ -3,7 +3,7 @@
 `PoseTracker` keeps each agent's newest position and, at most once per `period_ns` of log
 time, emits a ``foxglove.PosesInFrame`` (agents in id order, so ``poses[k]`` is the k-th
 agent) and, when the graph's edges are known, a ``foxglove.SceneUpdate`` drawing them
-(protobuf, on the Foxglove SDK's schemas: `recorder.foxglove`). The live view
+(protobuf, on the Foxglove SDK's schemas: `recording.foxglove`). The live view
 (``shapeform.viewer``) serves the same two channels under the same topics.
 Everything is recorded, but only authentic States are drawn: `StatePositions` passes each
 one through `protocols.codec.Inbox`, the agents' own rule (fleet, scenario hash, sender,
@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 from shapeform.protocols import messages
 from shapeform.protocols.codec import Inbox
-from shapeform.recorder import foxglove
+from shapeform.recording import foxglove
 
 __all__ = [
     "STATE_SCHEMA_NAME",

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import pytest
-from shapeform.recorder import GapCounter, GapReport
+from shapeform.recording import GapCounter, GapReport
 
 
 def _feed(counter, sender, boot, seqs):

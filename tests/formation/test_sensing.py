@@ -1,7 +1,5 @@
-"""agent.bearing_sensor: true bearing plus seeded noise, per-agent streams, the rate schedule.
-
-(Kept under tests/localizer/ with the rest of the localisation tests.)
-"""
+"""formation.sensing, the bearing sensor: true bearing plus seeded noise, per-agent streams,
+the rate schedule."""
 
 from __future__ import annotations
 
@@ -9,7 +7,8 @@ import math
 
 import numpy as np
 import pytest
-from shapeform.agent.bearing_sensor import BearingSensor, BearingSensorError
+from shapeform.formation.errors import BearingSensorError
+from shapeform.formation.sensing import BearingSensor
 from shapeform.scenario.model import TargetConfig
 
 TARGET = (2.3, 0.5)

@@ -33,7 +33,7 @@ SCENARIO_MEDIA_TYPE = "application/toml"
 
 #: Metadata {name, hash, attachment, attachment_sha256}, written when the run starts.
 META_SCENARIO = "shapeform.scenario"
-#: Metadata of per-sender sequence gaps (see `recorder.gaps`), written at close.
+#: Metadata of per-sender sequence gaps (see `recording.gaps`), written at close.
 META_GAPS = "shapeform.gaps"
 #: Metadata of the run: wall-clock start/end, counts; written at close.
 META_RUN = "shapeform.run"
