@@ -8,10 +8,12 @@ thread turns it into an MCAP message (`recorder.core`). The scenario (text, hash
 command-line overrides that entered the hash) is stored in the file before the
 subscription starts, with the Foxglove position channels derived from the States.
 
-Once subscribed it prints one line ``recording <fleet> to <path>`` (launchers and tests
-wait for it). SIGINT/SIGTERM (or ``stop_after_s``) stop it: the session is closed first,
-then the queue is drained and the file finished (summary, index, ``shapeform.gaps``),
-and a summary line is printed.
+It runs on the process skeleton as a reader (``runtime.process.BusClient``: it sends
+nothing). Once subscribed it prints one line ``recording <fleet> to <path>`` (launchers and
+tests wait for it). SIGINT/SIGTERM (or ``stop_after_s``) stop it: the subscription and the
+token go first, then the queue is drained and the file finished (summary, index,
+``shapeform.gaps``), the session closes, and a summary line is printed; a second signal
+interrupts a stuck finish (the file is then cut, as after a kill).
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ import os
 import sys
 import time
 from collections.abc import Callable, Mapping
+from contextlib import ExitStack
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
@@ -34,12 +37,21 @@ from shapeform.recorder.core import DEFAULT_MAX_QUEUE, Recorder, RecorderStats
 from shapeform.recording.errors import RecordConfigError
 from shapeform.recording.positions import pose_tracker
 from shapeform.recording.writer import RunWriter
-from shapeform.runtime.bus import declare_liveliness, open_session
 from shapeform.runtime.config import BusConfig
-from shapeform.runtime.lifecycle import StopFlag, stop_on_signals
+from shapeform.runtime.lifecycle import Clocks, StopFlag
+from shapeform.runtime.process import BusClient, serve
 from shapeform.scenario import Scenario
 
-__all__ = ["RecordConfig", "SampleSink", "classify", "header", "main", "check", "READY_LINE"]
+__all__ = [
+    "RecordConfig",
+    "RecordProcess",
+    "SampleSink",
+    "classify",
+    "header",
+    "main",
+    "check",
+    "READY_LINE",
+]
 
 #: The line printed once subscribed: ``recording <fleet> to <path>``.
 READY_LINE = "recording {fleet} to {path}"
@@ -89,22 +101,23 @@ def header(payload: bytes) -> tuple[int, int, str, int] | None:
 class RecordConfig:
     """Everything one recorder process needs (built by the CLI, or by tests directly).
 
-    ``fleet`` None means the scenario name. ``stop_after_s`` None: until a signal.
+    ``fleet`` is validated on construction. ``stop_after_s`` None: until a signal.
     """
 
     scenario: Scenario
     out: Path
     bus: BusConfig
-    fleet: str | None = None
+    fleet: str
     stop_after_s: float | None = None
     connect_retry_s: float = 10.0
     max_queue: int = DEFAULT_MAX_QUEUE
     positions: bool = True  # derive the Foxglove position channels
     stream: TextIO = field(default_factory=lambda: sys.stdout)
+    stop: StopFlag = field(default_factory=StopFlag)
+    clocks: Clocks = field(default_factory=Clocks)
 
-    @property
-    def fleet_name(self) -> str:
-        return validate_fleet(self.fleet or self.scenario.name)
+    def __post_init__(self) -> None:
+        validate_fleet(self.fleet)
 
 
 def check(config: RecordConfig) -> str:
@@ -112,7 +125,7 @@ def check(config: RecordConfig) -> str:
 
     Raises RecordConfigError (or the protocols error of a bad fleet) naming the problem.
     """
-    fleet = config.fleet_name
+    fleet = config.fleet
     out = Path(config.out)
     parent = out.parent if str(out.parent) else Path(".")
     if out.is_dir():
@@ -165,38 +178,61 @@ def _summary(path: Path, stats: RecorderStats, sink: SampleSink) -> str:
     )
 
 
-def _record(config: RecordConfig, stop: StopFlag, fleet: str) -> tuple[RecorderStats, SampleSink]:
-    scenario = config.scenario
-    edges = [(int(a) + 1, int(b) + 1) for a, b in scenario.graph.edges]
-    feed = (
-        pose_tracker(edges, fleet=fleet, scenario_hash=scenario.hash, n_agents=scenario.n)
-        if config.positions
-        else None
-    )
-    with RunWriter(config.out) as writer:
-        writer.add_scenario(
-            scenario.text, scenario.hash, name=scenario.name,
-            overrides=scenario.overrides, fleet=fleet,
-        )  # fmt: skip
-        recorder = Recorder(
-            writer, classify=classify, header=header, positions=feed, max_queue=config.max_queue
-        )
-        sink = SampleSink(recorder)
-        with recorder, open_session(config.bus, retry_s=config.connect_retry_s) as session:
-            subscriber = session.declare_subscriber(fleet_wildcard(fleet), sink)
-            token = declare_liveliness(session, fleet, SENDER)
-            print(READY_LINE.format(fleet=fleet, path=config.out), file=config.stream, flush=True)
-            stop.wait(config.stop_after_s)
-            token.undeclare()
-            subscriber.undeclare()
-        return recorder.stats(), sink
+class RecordProcess(BusClient):
+    """The recorder on an open session: the file, its writer thread and the subscription
+    (use :func:`main` to run it)."""
+
+    log = _log
+
+    def __init__(self, config: RecordConfig, session: zenoh.Session) -> None:
+        super().__init__(config, session, sender=SENDER)
+        self.config = config
+        scenario, fleet = config.scenario, config.fleet
+        with ExitStack() as opened:
+            writer = opened.enter_context(RunWriter(config.out))
+            writer.add_scenario(
+                scenario.text, scenario.hash, name=scenario.name,
+                overrides=scenario.overrides, fleet=fleet,
+            )  # fmt: skip
+            edges = [(int(a) + 1, int(b) + 1) for a, b in scenario.graph.edges]
+            feed = (
+                pose_tracker(edges, fleet=fleet, scenario_hash=scenario.hash, n_agents=scenario.n)
+                if config.positions
+                else None
+            )
+            self.recorder = opened.enter_context(
+                Recorder(writer, classify=classify, header=header, positions=feed,
+                         max_queue=config.max_queue)
+            )  # fmt: skip
+            self.sink = SampleSink(self.recorder)
+            self.subscribe_raw(fleet_wildcard(fleet), self.sink)
+            self.go_live()
+            self._opened = opened.pop_all()
+        self.stats: RecorderStats | None = None
+
+    def run(self) -> int:
+        cfg = self.config
+        print(READY_LINE.format(fleet=cfg.fleet, path=cfg.out), file=cfg.stream, flush=True)
+        self.stop.wait(cfg.stop_after_s)
+        return 0
+
+    def release(self) -> None:
+        """Drain the queue and finish the file (the subscription is gone already)."""
+        self._opened.close()
+        self.stats = self.recorder.stats()
 
 
 def main(config: RecordConfig) -> int:
     """Record until SIGINT/SIGTERM (or `stop_after_s`); 0 when the file was finished."""
-    fleet = config.fleet_name
     check(config)
-    with stop_on_signals(second_interrupts=True) as stop:
-        stats, sink = _record(config, stop, fleet)
-    print(_summary(Path(config.out), stats, sink), file=config.stream, flush=True)
-    return 0
+    runs: list[RecordProcess] = []
+
+    def build(session: zenoh.Session) -> RecordProcess:
+        runs.append(RecordProcess(config, session))
+        return runs[-1]
+
+    code = serve(config, build, second_interrupts=True)
+    (run,) = runs
+    if run.stats is not None:
+        print(_summary(Path(config.out), run.stats, run.sink), file=config.stream, flush=True)
+    return code

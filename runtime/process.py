@@ -3,16 +3,17 @@
 Every bus process is a *core* (what it knows and decides, no I/O: ``agent.core``,
 ``coordinator.core``, the localizer's grouper and fusion, ...) driven by one skeleton:
 
-* :class:`BusProcess` (here) — the bus side every process shares: the session, its
-  ``Inbox`` (decode-and-validate) and ``Stamper`` (headers), one ``Publisher``,
-  subscriptions undeclared on close, the liveliness token (declared last, by
-  :meth:`BusProcess.go_live`), the Status with its reject counters (at least every
-  ``status_period_s``) and the HOLD bookkeeping (:meth:`BusProcess.set_hold`: log, and a
-  Status on every change);
+* :class:`BusClient` (here) — the bus side every process shares, readers included (the
+  recorder and the live view, which may send nothing): the session, its ``Inbox``
+  (decode-and-validate), subscriptions undeclared on close, the liveliness token (declared
+  last, by :meth:`BusClient.go_live`) and the lifecycle (``run``, ``release``, ``close``);
+* :class:`BusProcess` — a BusClient that publishes: its ``Stamper`` (headers), one
+  ``Publisher``, the Status with its reject counters (at least every ``status_period_s``)
+  and the HOLD bookkeeping (:meth:`BusProcess.set_hold`: log, and a Status on every change);
 * :class:`runtime.ticking.TickProcess` — a BusProcess that ticks (agent, coordinator):
   the tick clock (lockstep / realtime), the waits and the lifecycle;
 * :func:`serve` — ``main``: signals request a stop, the session opens (retrying), the run
-  is built on it and runs, and everything closes in ``with`` blocks;
+  (any BusClient) is built on it and runs, and everything closes in ``with`` blocks;
 * :func:`serve_many` — the same for several runs on one session, one thread each (several
   agents in one process, ``shapeform agent --id 1-10``; issue 20).
 
@@ -45,7 +46,9 @@ from shapeform.errors import ShapeformError
 __all__ = [
     "TICK_ZENOH_RUNTIME",
     "Build",
+    "BusClient",
     "BusProcess",
+    "ClientConfig",
     "ProcessConfig",
     "ScenarioLike",
     "StatusExtra",
@@ -80,8 +83,8 @@ class ScenarioLike(Protocol):
     def n(self) -> int: ...
 
 
-class ProcessConfig(Protocol):
-    """What the skeleton reads from a process config (``LocalizerConfig``, ``AgentConfig``, ...)."""
+class ClientConfig(Protocol):
+    """What the skeleton reads from any process config (``RecordConfig``, ``ViewConfig``, ...)."""
 
     @property
     def scenario(self) -> ScenarioLike: ...
@@ -94,9 +97,14 @@ class ProcessConfig(Protocol):
     @property
     def stop(self) -> StopFlag: ...
     @property
-    def status_period_s(self) -> float: ...
-    @property
     def connect_retry_s(self) -> float: ...
+
+
+class ProcessConfig(ClientConfig, Protocol):
+    """What the skeleton reads from a publishing process's config (``AgentConfig``, ...)."""
+
+    @property
+    def status_period_s(self) -> float: ...
 
 
 class SharedReceive:
@@ -231,44 +239,26 @@ class _Handle:
 _shared_receive: dict[int, SharedReceive] = {}
 
 
-class BusProcess:
-    """The bus side of one process (see the module). Use as a ``with`` block.
-
-    ``express`` publishes each message at once instead of batching (the control path).
-    """
+class BusClient:
+    """The bus side of one process that may only read (see the module). A ``with`` block."""
 
     #: The process's logger (a subclass sets its own).
     log = logging.getLogger(__name__)
 
-    def __init__(
-        self,
-        config: ProcessConfig,
-        session: zenoh.Session,
-        *,
-        sender: str,
-        status_key: str,
-        express: bool = False,
-    ) -> None:
+    def __init__(self, config: ClientConfig, session: zenoh.Session, *, sender: str) -> None:
         sc, clocks = config.scenario, config.clocks
         self.session = session
         self.fleet = config.fleet
         self.sender = sender
         self.clocks = clocks
         self.stop = config.stop
-        self.status_key = status_key
-        self.status_period_s = config.status_period_s
         #: Guards the core: bus callbacks add under it, the tick thread reads under it.
         self.cond = threading.Condition()
-        self.inbox = Inbox(self.fleet, sc.hash, n_agents=sc.n, clock=clocks.monotonic)
-        self.stamper = Stamper(sender, sc.hash, clock_ns=clocks.wall_ns)
-        #: hosted by serve_many: subscriptions share the process's receive path, and what
-        #: this run publishes reaches the other hosted runs in-process
+        self.inbox = Inbox(
+            self.fleet, sc.hash, n_agents=sc.n, clock=clocks.monotonic, logger=self.log
+        )
+        #: hosted by serve_many: subscriptions share the process's receive path
         self.shared: SharedReceive | None = _shared_receive.get(id(session))
-        local = None if self.shared is None else self.shared.deliver_local
-        self.pub = Publisher(session, express=express, local=local)
-        self.tick = 0
-        self.hold_reason: str | None = None
-        self._last_status = -math.inf
         self._declared: list[_Undeclarable] = []
         self._token: zenoh.LivelinessToken | None = None
 
@@ -286,6 +276,11 @@ class BusProcess:
         )
         self._declared.append(self.session.declare_subscriber(key_expr, receiver))
 
+    def subscribe_raw(self, key_expr: str, callback: Callable[[zenoh.Sample], None]) -> None:
+        """Hand every sample of ``key_expr`` undecoded to ``callback`` (in zenoh's thread:
+        it must never raise or block): the recorder keeps each payload as it came."""
+        self._declared.append(self.session.declare_subscriber(key_expr, callback))
+
     def keep(self, entity: _Undeclarable) -> None:
         """Undeclare ``entity`` (a queryable, ...) on close."""
         self._declared.append(entity)
@@ -294,14 +289,9 @@ class BusProcess:
         """Declare the presence token ``alive/<sender>`` (after the subscriptions)."""
         self._token = declare_liveliness(self.session, self.fleet, self.sender)
 
-    # -- Status and HOLD -----------------------------------------------------------------
-    def status_extra(self) -> StatusExtra:
-        """``Status.extra`` of this process (figures for the operator)."""
-        return {}
-
     def rejected(self) -> dict[str, int]:
-        """``Status.rejected``: what was dropped, by reason (hosted: with the shared
-        receive path's, which are every hosted run's)."""
+        """What was dropped, by reason (hosted: with the shared receive path's, which are
+        every hosted run's)."""
         counts = self.inbox.counts()
         if self.shared is not None:
             for reason, count in self.shared.counts().items():
@@ -313,6 +303,59 @@ class BusProcess:
         """Messages accepted so far (hosted: with the shared receive path's)."""
         shared = 0 if self.shared is None else self.shared.accepted
         return self.inbox.accepted + shared
+
+    # -- lifecycle -----------------------------------------------------------------------
+    def run(self) -> int:
+        """Until the end or a stop; the exit code."""
+        raise NotImplementedError
+
+    def release(self) -> None:
+        """Close what the subclass opened (after the token and subscriptions went)."""
+
+    def close(self) -> None:
+        if self._token is not None:
+            self._token.undeclare()
+        for entity in self._declared:
+            entity.undeclare()
+        self.release()
+
+    def __enter__(self) -> Any:
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self.close()
+
+
+class BusProcess(BusClient):
+    """The bus side of one process that publishes (see the module). A ``with`` block.
+
+    ``express`` publishes each message at once instead of batching (the control path).
+    """
+
+    def __init__(
+        self,
+        config: ProcessConfig,
+        session: zenoh.Session,
+        *,
+        sender: str,
+        status_key: str,
+        express: bool = False,
+    ) -> None:
+        super().__init__(config, session, sender=sender)
+        self.status_key = status_key
+        self.status_period_s = config.status_period_s
+        self.stamper = Stamper(sender, config.scenario.hash, clock_ns=self.clocks.wall_ns)
+        # hosted: what this run publishes reaches the other hosted runs in-process
+        local = None if self.shared is None else self.shared.deliver_local
+        self.pub = Publisher(session, express=express, local=local)
+        self.tick = 0
+        self.hold_reason: str | None = None
+        self._last_status = -math.inf
+
+    # -- Status and HOLD -----------------------------------------------------------------
+    def status_extra(self) -> StatusExtra:
+        """``Status.extra`` of this process (figures for the operator)."""
+        return {}
 
     def status_message(self, state: str, reason: str | None, *, numbered_on: str = "") -> Status:
         """A Status now; ``numbered_on`` takes its seq from another key's counter (an answer
@@ -349,41 +392,25 @@ class BusProcess:
             self.publish_status("running")
         return True
 
-    # -- lifecycle -----------------------------------------------------------------------
-    def run(self) -> int:
-        """Until the end or a stop; the exit code."""
-        raise NotImplementedError
-
-    def release(self) -> None:
-        """Close what the subclass opened (after the token and subscriptions went)."""
-
     def close(self) -> None:
-        if self._token is not None:
-            self._token.undeclare()
-        for entity in self._declared:
-            entity.undeclare()
-        self.release()
+        super().close()
         self.pub.close()
-
-    def __enter__(self) -> Any:
-        return self
-
-    def __exit__(self, *_exc: object) -> None:
-        self.close()
 
 
 #: What builds one run on the process's session (``serve``, ``serve_many``).
-Build = Callable[[zenoh.Session], BusProcess]
+Build = Callable[[zenoh.Session], BusClient]
 
 
 @contextmanager
-def _process_session(config: ProcessConfig, zenoh_runtime: str | None) -> Iterator[zenoh.Session]:
+def _process_session(
+    config: ClientConfig, zenoh_runtime: str | None, *, second_interrupts: bool = False
+) -> Iterator[zenoh.Session]:
     """The process's side of :func:`serve` and :func:`serve_many`: ``ZENOH_RUNTIME``, the
     signals requesting ``config.stop``, the one session (opened with retries, closed last)."""
     if zenoh_runtime is not None:
         os.environ.setdefault("ZENOH_RUNTIME", zenoh_runtime)
     with (
-        stop_on_signals(config.stop),
+        stop_on_signals(config.stop, second_interrupts=second_interrupts),
         open_session(config.bus, retry_s=config.connect_retry_s) as session,
     ):
         yield session
@@ -395,14 +422,22 @@ def _serve_one(build: Build, session: zenoh.Session) -> int:
         return int(run.run())
 
 
-def serve(config: ProcessConfig, build: Build, *, zenoh_runtime: str | None = None) -> int:
+def serve(
+    config: ClientConfig,
+    build: Build,
+    *,
+    zenoh_runtime: str | None = None,
+    second_interrupts: bool = False,
+) -> int:
     """A process's ``main``: SIGTERM/SIGINT request ``config.stop``; open a session on
     ``config.bus`` (retrying ``connect_retry_s`` s), build the run on it and run it; close
     the run, then the session.
 
     ``zenoh_runtime`` (e.g. :data:`TICK_ZENOH_RUNTIME`) becomes ``ZENOH_RUNTIME`` before the
-    session opens, unless the environment already sets it (the operator's value wins)."""
-    with _process_session(config, zenoh_runtime) as session:
+    session opens, unless the environment already sets it (the operator's value wins).
+    ``second_interrupts``: a second signal raises KeyboardInterrupt (a stuck shutdown of a
+    process that finishes a file can still be interrupted)."""
+    with _process_session(config, zenoh_runtime, second_interrupts=second_interrupts) as session:
         return _serve_one(build, session)
 
 

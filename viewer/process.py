@@ -4,8 +4,8 @@ process (DESIGN.md §2: off the control path, like the recorder).
 It joins any fleet: it subscribes to the keys it draws (States, Commands, Gains, the
 Estimate and the bridge's FlightStatus) and never puts a sample, declares no token and
 publishes no Status (the secure ACL's read-only role fits it: ``up --secure`` logs it in
-as the launcher's reader). It is a reader like the recorder, not a ``BusProcess``: the
-skeleton's Stamper, Status and liveliness token are things a reader may not send.
+as the launcher's reader). It runs on the process skeleton as a reader, like the recorder
+(``runtime.process.BusClient``: no Stamper, Status or token, which a reader may not send).
 
 Never slowing the control path:
 
@@ -43,9 +43,9 @@ from shapeform.protocols.keys import (
     gains_key,
     validate_fleet,
 )
-from shapeform.runtime.bus import open_session
 from shapeform.runtime.config import BusConfig
-from shapeform.runtime.lifecycle import StopFlag, stop_on_signals
+from shapeform.runtime.lifecycle import Clocks, StopFlag
+from shapeform.runtime.process import BusClient, serve
 from shapeform.viewer.endpoint import DEFAULT_RATE_HZ, MAX_RATE_HZ, Endpoint
 from shapeform.viewer.errors import ViewConfigError
 from shapeform.viewer.model import FleetView, scenario_view
@@ -58,6 +58,7 @@ __all__ = [
     "ViewConfig",
     "Coalescer",
     "ViewStats",
+    "ViewProcess",
     "subscriptions",
     "check",
     "main",
@@ -76,7 +77,7 @@ class ViewConfig:
     scenario: Any  # scenario.Scenario
     bus: BusConfig
     endpoint: Endpoint
-    fleet: str | None = None  # None: the scenario name
+    fleet: str  # validated on construction
     rate_hz: float = DEFAULT_RATE_HZ
     stop_after_s: float | None = None
     connect_retry_s: float = 10.0
@@ -84,9 +85,13 @@ class ViewConfig:
     stop: StopFlag = field(default_factory=StopFlag)
     clock_ns: Callable[[], int] = time.time_ns
 
+    def __post_init__(self) -> None:
+        validate_fleet(self.fleet)
+
     @property
-    def fleet_name(self) -> str:
-        return validate_fleet(self.fleet or self.scenario.name)
+    def clocks(self) -> Clocks:
+        """The skeleton's clocks (``clock_ns`` stamps the frames)."""
+        return Clocks(wall_ns=self.clock_ns)
 
 
 def check(config: ViewConfig) -> str:
@@ -97,7 +102,7 @@ def check(config: ViewConfig) -> str:
         )
     if config.stop_after_s is not None and not config.stop_after_s > 0:
         raise ViewConfigError(f"--stop-after must be > 0 s, found {config.stop_after_s}")
-    fleet = config.fleet_name
+    fleet = config.fleet
     return (
         f"view {config.scenario.name} (hash {config.scenario.hash}): would subscribe to "
         f"{len(subscriptions(fleet))} key expressions of {PREFIX}/{fleet} on "
@@ -153,6 +158,35 @@ class ViewStats:
     rejected: dict[str, int] = field(default_factory=dict)
 
 
+class ViewProcess(BusClient):
+    """The live view on an open session: the coalescing subscriptions, the core and the
+    WebSocket server (use :func:`main` to run it)."""
+
+    log = _log
+
+    def __init__(self, config: ViewConfig, session: zenoh.Session) -> None:
+        super().__init__(config, session, sender="view")
+        self.config = config
+        self.coalescer = Coalescer()
+        self.server = ViewServer(config.endpoint, name=f"shapeform {config.fleet}")
+        self.stats = ViewStats()
+        try:
+            for key in subscriptions(config.fleet):
+                self.subscribe_raw(key, self.coalescer)
+        except BaseException:
+            self.server.close()
+            raise
+
+    def run(self) -> int:
+        cfg = self.config
+        print(READY_LINE.format(fleet=cfg.fleet, url=self.server.url), file=cfg.stream, flush=True)
+        self.stats = _serve(cfg, self.stop, self.coalescer, self.server, self.inbox)
+        return 0
+
+    def release(self) -> None:
+        self.server.close()
+
+
 def _serve(
     config: ViewConfig, stop: StopFlag, coalescer: Coalescer, server: ViewServer, inbox: Inbox
 ) -> ViewStats:
@@ -189,27 +223,20 @@ def _serve(
 def main(config: ViewConfig) -> int:
     """Serve the view until SIGINT/SIGTERM (or ``stop_after_s``); 0 on a clean stop."""
     check(config)
-    fleet = config.fleet_name
-    sc = config.scenario
-    inbox = Inbox(fleet, sc.hash, n_agents=sc.n, logger=_log)
-    coalescer = Coalescer()
-    with (
-        stop_on_signals(config.stop, second_interrupts=True) as stop,
-        ViewServer(config.endpoint, name=f"shapeform {fleet}") as server,
-        open_session(config.bus, retry_s=config.connect_retry_s) as session,
-    ):
-        subs = [session.declare_subscriber(k, coalescer) for k in subscriptions(fleet)]
-        try:
-            print(READY_LINE.format(fleet=fleet, url=server.url), file=config.stream, flush=True)
-            stats = _serve(config, stop, coalescer, server, inbox)
-        finally:
-            for sub in subs:
-                sub.undeclare()
+    runs: list[ViewProcess] = []
+
+    def build(session: zenoh.Session) -> ViewProcess:
+        runs.append(ViewProcess(config, session))
+        return runs[-1]
+
+    code = serve(config, build, second_interrupts=True)
+    (run,) = runs
+    stats, server, coalescer = run.stats, run.server, run.coalescer
     print(
-        f"view of {fleet} stopped: {stats.frames} frames, {server.sent} messages sent, "
+        f"view of {config.fleet} stopped: {stats.frames} frames, {server.sent} messages sent, "
         f"{coalescer.samples} samples seen, {stats.decoded} decoded, rejected "
         f"{stats.rejected or 'none'}, {coalescer.errors} callback errors",
         file=config.stream,
         flush=True,
     )
-    return 0
+    return code

@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from shapeform.commands.common import add_bus_args, bus_config_from_args
+from shapeform.commands.common import add_bus_args, bus_config_from_args, fleet_from_args
 from shapeform.commands.scenario_args import add_scenario_args, fail, scenario_from_args
 from shapeform.errors import ShapeformError
 from shapeform.recorder.process import SENDER, RecordConfig, check, main
@@ -53,7 +53,8 @@ def run(args: argparse.Namespace) -> int:
     scenario = scenario_from_args(args)
     config = RecordConfig(
         scenario=scenario, out=args.out, bus=bus_config_from_args(args, default_user=SENDER),
-        fleet=args.fleet, stop_after_s=args.stop_after, positions=args.positions,
+        fleet=fleet_from_args(args, scenario_name=scenario.name), stop_after_s=args.stop_after,
+        positions=args.positions,
     )  # fmt: skip
     description = check(config)
     if args.check:

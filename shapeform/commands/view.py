@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 
 from shapeform.commands.check import add_check_arg, run_check
-from shapeform.commands.common import add_bus_args, bus_config_from_args
+from shapeform.commands.common import add_bus_args, bus_config_from_args, fleet_from_args
 from shapeform.commands.scenario_args import add_scenario_args, fail, scenario_from_args
 from shapeform.errors import ShapeformError
 from shapeform.viewer.endpoint import DEFAULT_HOST, DEFAULT_PORT, DEFAULT_RATE_HZ, parse_endpoint
@@ -81,7 +81,7 @@ def run(args: argparse.Namespace) -> int:
         scenario=scenario,
         bus=bus_config_from_args(args, default_user=READER_USER),
         endpoint=parse_endpoint(args.foxglove),
-        fleet=args.fleet,
+        fleet=fleet_from_args(args, scenario_name=scenario.name),
         rate_hz=args.frame_hz,
         stop_after_s=args.stop_after,
     )
