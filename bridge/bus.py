@@ -1,6 +1,8 @@
 """The bridge's bus side: Commands in; Setpoints, Vehicles and Status out (DESIGN.md §2).
 
-``BridgeBus`` glues a running ``BridgeCore`` to Zenoh:
+``BridgeBus`` is the bridge's :class:`runtime.process.BusProcess` (its session, Inbox,
+Stamper, Status and token come from the skeleton) and glues a running ``BridgeCore`` to
+Zenoh:
 
 * ``agent/*/cmd`` -> ``core.set_command`` (receive time on the bridge's clock). Every
   payload goes through ``protocols.codec.Inbox``: malformed, non-finite, foreign, forged
@@ -26,11 +28,11 @@ from __future__ import annotations
 
 import logging
 import threading
-import time
 from collections.abc import Callable
-from typing import Any
+from typing import Any, Protocol
 
 import zenoh
+from shapeform.bridge.config import BridgeConfig
 from shapeform.bridge.core import (
     STOPPING,
     BridgeCore,
@@ -43,7 +45,6 @@ from shapeform.bridge.failsafe import HoldReason
 from shapeform.bridge.outbox import Outbox, PublisherLike
 from shapeform.bridge.packets import FRAME_LOCAL_NED, TYPE_MASK_VELOCITY
 from shapeform.bridge.runner import RunnerHooks
-from shapeform.protocols.codec import Inbox, Stamper
 from shapeform.protocols.errors import MessageError
 from shapeform.protocols.keys import (
     all_agents_wildcard,
@@ -52,14 +53,17 @@ from shapeform.protocols.keys import (
     setpoint_key,
     vehicle_key,
 )
-from shapeform.protocols.messages import Command, FlightStatus, Setpoint, Status, Vehicle
+from shapeform.protocols.messages import Command, FlightStatus, Setpoint, Vehicle
 from shapeform.protocols.vocabulary import clip_text
-from shapeform.runtime.bus import Received, Receiver
+from shapeform.runtime.bus import Received
+from shapeform.runtime.lifecycle import Clocks, StopFlag
+from shapeform.runtime.process import BusProcess, ScenarioLike, StatusExtra
 
 __all__ = [
     "SENDER",
     "STALE_HOLDS",
     "BridgeBus",
+    "BridgeBusConfig",
     "setpoint_fields",
     "vehicle_fields",
     "flight_fields",
@@ -147,46 +151,62 @@ def flight_fields(report: FlightReport, *, lost_t_ns: int | None) -> dict[str, A
     }
 
 
-class BridgeBus:
-    """Subscriptions and publications of one bridge process; a ``with`` block."""
+class BridgeBusConfig(Protocol):
+    """What the bridge's bus side reads from its config (``BridgeProcessConfig``)."""
+
+    @property
+    def scenario(self) -> ScenarioLike: ...
+    @property
+    def bus(self) -> Any: ...
+    @property
+    def fleet(self) -> str: ...
+    @property
+    def clocks(self) -> Clocks: ...
+    @property
+    def stop(self) -> StopFlag: ...
+    @property
+    def status_period_s(self) -> float: ...
+    @property
+    def connect_retry_s(self) -> float: ...
+    @property
+    def bridge(self) -> BridgeConfig: ...
+
+
+class BridgeBus(BusProcess):
+    """The bridge's subscriptions and publications on an open session; a ``with`` block.
+
+    Everything it publishes goes through :attr:`outbox` (its own thread), so that the
+    MAVLink loop that calls it never waits for the bus; ``publisher`` replaces the
+    skeleton's Publisher there (tests), ``threaded=False`` publishes at once.
+    """
+
+    log = _log
 
     def __init__(
         self,
-        core: BridgeCore,
+        config: BridgeBusConfig,
         session: zenoh.Session,
-        publisher: PublisherLike,
+        core: BridgeCore,
         *,
-        fleet: str,
-        scenario_hash: str,
-        n_agents: int,
-        status_period_s: float = 1.0,
-        clock: Callable[[], float] = time.monotonic,
-        wall_ns: Callable[[], int] = time.time_ns,
         threaded: bool = True,
+        publisher: PublisherLike | None = None,
         link_figures: Callable[[], dict[str, float | int]] = dict,
     ) -> None:
+        fleet = config.fleet
+        super().__init__(config, session, sender=SENDER, status_key=bridge_status_key(fleet))
         self.core = core
         self.link_figures = link_figures  # links open / not open, drops; loop stalls
-        self.fleet = fleet
-        self.clock = clock
-        self.status_period_s = status_period_s
-        self.inbox = Inbox(fleet, scenario_hash, n_agents=n_agents, clock=clock)
-        self.stamper = Stamper(SENDER, scenario_hash, clock_ns=wall_ns)
-        self._wall_ns = wall_ns
+        self.clock = config.clocks.monotonic
+        self._wall_ns = config.clocks.wall_ns
         self.publish_errors = 0  # messages that could not be built
-        self.outbox = Outbox(publisher, threaded=threaded)
+        self.outbox = Outbox(publisher or self.pub, threaded=threaded)
         self._lock = threading.Lock()
         self._ticks: dict[int, int] = {}  # newest command tick per agent
         self._holds: dict[int, str] = {}  # agent -> why it streams zero velocity now
         self._lost: dict[int, str] = {}  # agent -> heartbeat-lost message
         self._flights: dict[int, FlightReport] = {}  # last published per agent
-        self._next_status = clock()
-        self._next_flights = clock()
-        self._status_key = bridge_status_key(fleet)
-        self._sub = session.declare_subscriber(
-            all_agents_wildcard(fleet, "cmd"),
-            Receiver(self.inbox, self._on_command, clock_ns=wall_ns),
-        )
+        self._next_status = self._next_flights = self.clock()
+        self.subscribe(all_agents_wildcard(fleet, "cmd"), self._on_command)
 
     # ---- in ------------------------------------------------------------------------
     def _on_command(self, rx: Received) -> None:
@@ -291,6 +311,14 @@ class BridgeBus:
         """Wall-clock ns of a time ``t`` on the core's (monotonic) clock."""
         return max(0, self._wall_ns() - int(round((self.clock() - t) * 1e9)))
 
+    def status_extra(self) -> StatusExtra:
+        """The core's counters, what could not be published, the links and the loop."""
+        figures: StatusExtra = dict(self.core.counters())
+        figures["publish_errors"] = self.publish_errors + self.outbox.errors
+        figures["publish_dropped"] = self.outbox.dropped
+        figures.update(self.link_figures())
+        return figures
+
     def status(
         self,
         state: str,
@@ -298,20 +326,19 @@ class BridgeBus:
         reason: str | None = None,
         extra: dict[str, float | int | str] | None = None,
     ) -> None:
-        figures: dict[str, float | int | str] = dict(self.core.counters())
-        figures["publish_errors"] = self.publish_errors + self.outbox.errors
-        figures["publish_dropped"] = self.outbox.dropped
-        figures.update(self.link_figures())
-        figures.update(extra or {})
+        """A Status on ``bridge/status`` (through the outbox), its tick the newest command's."""
         with self._lock:
-            tick = max(self._ticks.values(), default=0)
-        body = {
-            "state": state,
-            "reason": clip_text(reason),
-            "rejected": self.inbox.counts(),
-            "extra": figures,
-        }
-        self._put(self._status_key, Status, tick, body)
+            self.tick = max(self._ticks.values(), default=0)
+        try:
+            msg = self.status_message(state, reason, extra=extra)
+        except MessageError as exc:  # never into the MAVLink loop
+            self._not_published(self.status_key, exc)
+            return
+        self.outbox.put(self.status_key, msg)
+
+    def publish_status(self, state: str, *, reason: str | None = None) -> None:
+        """The skeleton's Status calls go through the outbox too."""
+        self.status(state, reason=reason)
 
     def _tick(self, agent: int) -> int:
         with self._lock:
@@ -320,24 +347,20 @@ class BridgeBus:
     def _put(
         self,
         key: str,
-        msg_type: type[Setpoint | Vehicle | Status | FlightStatus],
+        msg_type: type[Setpoint | Vehicle | FlightStatus],
         tick: int,
         body: dict[str, Any],
     ) -> None:
         try:
             self.outbox.put(key, self.stamper.make(msg_type, key=key, tick=tick, **body))
         except MessageError as exc:  # never into the MAVLink loop
-            self.publish_errors += 1
-            if self.publish_errors <= 10:
-                _log.warning("not published on %s: %s", key, exc)
+            self._not_published(key, exc)
 
-    def close(self) -> None:
-        """Stop receiving commands, then publish what is queued (up to 1 s)."""
-        self._sub.undeclare()
+    def _not_published(self, key: str, exc: MessageError) -> None:
+        self.publish_errors += 1
+        if self.publish_errors <= 10:
+            _log.warning("not published on %s: %s", key, exc)
+
+    def release(self) -> None:
+        """Publish what is queued (up to 1 s); the subscription went first (the skeleton)."""
         self.outbox.close()
-
-    def __enter__(self) -> BridgeBus:
-        return self
-
-    def __exit__(self, *_exc: object) -> None:
-        self.close()

@@ -5,10 +5,12 @@ streams every agent's newest command as SET_POSITION_TARGET_LOCAL_NED (velocity 
 type_mask 3527, MAV_FRAME_LOCAL_NED, ``vz = 0`` but for an arm-and-fly climb) at
 ``setpoint_hz``, zero velocity when a
 command is missing or older than ``stale_after`` (never silence), heartbeats at 1 Hz, and
-reads telemetry back. ``bridge.bus.BridgeBus`` moves commands in and setpoints, vehicle
-positions and Status out. Presence: the liveliness token ``alive/bridge``. SIGTERM/SIGINT
-send one zero-velocity setpoint to every vehicle, publish a last Status and close the
-links, the tlog and the session.
+reads telemetry back. :class:`BridgeProcess` is the bridge on the process skeleton
+(``runtime.process.serve``): its bus side, ``bridge.bus.BridgeBus``, moves commands in and
+setpoints, vehicle positions and Status out; it adds the MAVLink links, the tlog and the
+loop. Presence: the liveliness token ``alive/bridge``. SIGTERM/SIGINT send one
+zero-velocity setpoint to every vehicle, publish a last Status and close the links, the
+tlog and the session.
 """
 
 from __future__ import annotations
@@ -16,23 +18,24 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Callable
-from contextlib import nullcontext
+from contextlib import ExitStack
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from shapeform.bridge.bus import SENDER, BridgeBus
+import zenoh
+from shapeform.bridge.bus import BridgeBus
 from shapeform.bridge.config import BridgeConfig
 from shapeform.bridge.core import BridgeCore
 from shapeform.bridge.errors import BridgeConfigError
 from shapeform.bridge.link import LinkSet, TlogWriter, check_urls
 from shapeform.bridge.loopwatch import LoopWatch
 from shapeform.bridge.runner import BridgeRunner
-from shapeform.runtime.bus import Publisher, declare_liveliness, open_session
 from shapeform.runtime.config import BusConfig
-from shapeform.runtime.lifecycle import StopFlag, stop_on_signals
+from shapeform.runtime.lifecycle import Clocks, StopFlag
+from shapeform.runtime.process import serve
 from shapeform.scenario import Scenario
 
-__all__ = ["READY_LINE", "BridgeProcessConfig", "bridge_config_for", "main"]
+__all__ = ["READY_LINE", "BridgeProcessConfig", "BridgeProcess", "bridge_config_for", "main"]
 
 #: Printed on stdout once the links are open, the session subscribed and present.
 READY_LINE = "bridge ready"
@@ -89,6 +92,11 @@ class BridgeProcessConfig:
                 f"{self.scenario.name!r} has agents {list(expected)}"
             )
 
+    @property
+    def clocks(self) -> Clocks:
+        """``clock`` and ``wall_ns`` as the skeleton takes them."""
+        return Clocks(self.clock, self.wall_ns)
+
 
 def _describe(config: BridgeProcessConfig, links: LinkSet) -> str:
     """The ready line; each link as it is now ("open", "connecting (why, retrying)")."""
@@ -102,22 +110,81 @@ def _describe(config: BridgeProcessConfig, links: LinkSet) -> str:
     )
 
 
-def _loop(config: BridgeProcessConfig, runner: BridgeRunner, glue: BridgeBus) -> None:
-    while not config.stop.is_set():
-        runner.run_once()
-        glue.maybe_status()
+class BridgeProcess(BridgeBus):
+    """The bridge on an open session: its bus side (``BridgeBus``), the MAVLink links, the
+    tlog and the loop (use :func:`main` to run it)."""
 
+    def __init__(self, config: BridgeProcessConfig, session: zenoh.Session) -> None:
+        cfg = config.bridge
+        core = BridgeCore(cfg, arm_and_fly=config.arm_and_fly)
+        watch = LoopWatch(clock=config.clock)
+        with ExitStack() as opened:
+            tlog = None
+            if config.tlog_path is not None:
+                tlog = opened.enter_context(TlogWriter(config.tlog_path))
+            links = opened.enter_context(
+                LinkSet(
+                    cfg.unique_endpoints,
+                    source_system=cfg.own_sysid,
+                    source_component=cfg.own_compid,
+                    clock=config.clock,
+                )
+            )
+            super().__init__(
+                config,
+                session,
+                core,
+                link_figures=lambda: {**links.figures(), **watch.figures()},
+            )
+            self.go_live()
+            self._opened = opened.pop_all()
+        self.config = config
+        self.links = links
+        self.runner = BridgeRunner(
+            core, links, tlog=tlog, hooks=self.hooks(), clock=config.clock, watch=watch
+        )
 
-def _last_words(runner: BridgeRunner, glue: BridgeBus) -> None:
-    """Zero velocity to every vehicle (written to the links and the tlog), a last Status."""
-    out = runner.core.final_zero(runner.clock())
-    for packet in out.packets:
-        runner.links.write(packet.endpoint, packet.data)
-    if runner.tlog is not None:
-        runner.tlog.write_all(p.data for p in out.packets)
-    for sent in out.setpoints:
-        glue.on_setpoint(sent)
-    glue.status("stopping", reason="stop requested: zero velocity sent to every vehicle")
+    def run(self) -> int:
+        """Stream until ``config.stop``; zero velocity to every vehicle at the end; 0."""
+        self.status("starting")
+        print(_describe(self.config, self.links), flush=True)
+        try:
+            while not self.stop.is_set():
+                self.runner.run_once()
+                self.maybe_status()
+        finally:
+            self._last_words()
+        counters = self.core.counters()
+        self.log.info(
+            "bridge stopped: %d setpoints (%d zero-velocity holds), %d heartbeats sent; "
+            "%d commands accepted, %d rejected by the core, bus rejects %s",
+            counters["setpoints_sent"],
+            counters["hold_setpoints"],
+            counters["heartbeats_sent"],
+            counters["commands_accepted"],
+            counters["commands_rejected"],
+            self.inbox.counts() or "none",
+        )
+        return 0
+
+    def _last_words(self) -> None:
+        """Zero velocity to every vehicle (written to the links and the tlog), a last Status."""
+        runner = self.runner
+        out = self.core.final_zero(runner.clock())
+        for packet in out.packets:
+            runner.links.write(packet.endpoint, packet.data)
+        if runner.tlog is not None:
+            runner.tlog.write_all(p.data for p in out.packets)
+        for sent in out.setpoints:
+            self.on_setpoint(sent)
+        self.status("stopping", reason="stop requested: zero velocity sent to every vehicle")
+
+    def release(self) -> None:
+        """The queued publications (up to 1 s), then the links and the tlog."""
+        try:
+            super().release()
+        finally:
+            self._opened.close()
 
 
 def main(config: BridgeProcessConfig) -> int:
@@ -126,55 +193,6 @@ def main(config: BridgeProcessConfig) -> int:
     A link that is refused, drops or does not resolve is retried inside (link-down /
     link-open events on bridge/status), never raised. Raises ``bridge.link.LinkError``
     only for a connection string that can never work (``bridge_config_for`` catches it
-    first) and ``protocols.errors.BusOpenError`` when no session can be opened.
+    first) and ``runtime.errors.BusOpenError`` when no session can be opened.
     """
-    cfg = config.bridge
-    core = BridgeCore(cfg, arm_and_fly=config.arm_and_fly)
-    watch = LoopWatch(clock=config.clock)
-    tlog = TlogWriter(config.tlog_path) if config.tlog_path is not None else None
-    with (
-        stop_on_signals(config.stop),
-        tlog or nullcontext(),
-        LinkSet(
-            cfg.unique_endpoints,
-            source_system=cfg.own_sysid,
-            source_component=cfg.own_compid,
-            clock=config.clock,
-        ) as links,
-        open_session(config.bus, retry_s=config.connect_retry_s) as session,
-        Publisher(session, block=True) as publisher,
-        BridgeBus(
-            core,
-            session,
-            publisher,
-            fleet=config.fleet,
-            scenario_hash=config.scenario.hash,
-            n_agents=config.scenario.n,
-            status_period_s=config.status_period_s,
-            clock=config.clock,
-            wall_ns=config.wall_ns,
-            link_figures=lambda: {**links.figures(), **watch.figures()},
-        ) as glue,
-        declare_liveliness(session, config.fleet, SENDER),
-    ):
-        runner = BridgeRunner(
-            core, links, tlog=tlog, hooks=glue.hooks(), clock=config.clock, watch=watch
-        )
-        glue.status("starting")
-        print(_describe(config, links), flush=True)
-        try:
-            _loop(config, runner, glue)
-        finally:
-            _last_words(runner, glue)
-        counters = core.counters()
-        _log.info(
-            "bridge stopped: %d setpoints (%d zero-velocity holds), %d heartbeats sent; "
-            "%d commands accepted, %d rejected by the core, bus rejects %s",
-            counters["setpoints_sent"],
-            counters["hold_setpoints"],
-            counters["heartbeats_sent"],
-            counters["commands_accepted"],
-            counters["commands_rejected"],
-            glue.inbox.counts() or "none",
-        )
-    return 0
+    return serve(config, lambda session: BridgeProcess(config, session))

@@ -357,9 +357,17 @@ class BusProcess(BusClient):
         """``Status.extra`` of this process (figures for the operator)."""
         return {}
 
-    def status_message(self, state: str, reason: str | None, *, numbered_on: str = "") -> Status:
-        """A Status now; ``numbered_on`` takes its seq from another key's counter (an answer
-        that is not published on ``status_key`` must not skip the published sequence)."""
+    def status_message(
+        self,
+        state: str,
+        reason: str | None,
+        *,
+        numbered_on: str = "",
+        extra: StatusExtra | None = None,
+    ) -> Status:
+        """A Status now (``status_extra()`` with ``extra`` over it); ``numbered_on`` takes its
+        seq from another key's counter (an answer that is not published on ``status_key``
+        must not skip the published sequence)."""
         return self.stamper.make(
             Status,
             key=numbered_on or self.status_key,
@@ -367,7 +375,7 @@ class BusProcess(BusClient):
             state=state,
             reason=clip_text(reason),
             rejected=self.rejected(),
-            extra=self.status_extra(),
+            extra={**self.status_extra(), **(extra or {})},
         )
 
     def publish_status(self, state: str, *, reason: str | None = None) -> None:

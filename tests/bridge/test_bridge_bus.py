@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import threading
-from dataclasses import replace
+from dataclasses import dataclass, field, replace
+from types import SimpleNamespace
 from typing import Any
 
 import pytest
@@ -16,6 +17,8 @@ from shapeform.protocols.codec import Stamper, encode
 from shapeform.protocols.errors import MessageError
 from shapeform.protocols.messages import Command, FlightStatus, Message, Setpoint, Status, Vehicle
 from shapeform.runtime.bus import Received
+from shapeform.runtime.config import BusConfig
+from shapeform.runtime.lifecycle import Clocks, StopFlag
 from test_bridge_core import ORIGIN, URL, decode, heartbeat, make_core, position, vehicle
 
 HASH = "ab12"
@@ -36,6 +39,23 @@ class StubSession:
         return None
 
 
+@dataclass(frozen=True)
+class StandInConfig:
+    """What the bridge's bus side reads (``bridge.bus.BridgeBusConfig``), no network."""
+
+    n: int
+    fleet: str = FLEET
+    bus: BusConfig = BusConfig()
+    clocks: Clocks = Clocks(monotonic=lambda: 0.0)
+    stop: StopFlag = field(default_factory=StopFlag)
+    status_period_s: float = 1.0
+    connect_retry_s: float = 0.0
+
+    @property
+    def scenario(self) -> SimpleNamespace:
+        return SimpleNamespace(hash=HASH, n=self.n)
+
+
 class StubPublisher:
     def __init__(self, *, fail: bool = False) -> None:
         self.sent: list[tuple[str, Message]] = []
@@ -54,13 +74,10 @@ class StubPublisher:
 def make_bus(n: int = 2, *, fail: bool = False) -> tuple[BridgeBus, StubPublisher, StubSession]:
     session, pub = StubSession(), StubPublisher(fail=fail)
     bus = BridgeBus(
+        StandInConfig(n),  # type: ignore[arg-type]
+        session,  # type: ignore[arg-type]
         make_core(n),
-        session,
-        pub,
-        fleet=FLEET,
-        scenario_hash=HASH,  # type: ignore[arg-type]
-        n_agents=n,
-        clock=lambda: 0.0,
+        publisher=pub,
         threaded=False,
     )
     return bus, pub, session
