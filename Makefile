@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint typecheck bench clean image
+.PHONY: demo test lint typecheck bench clean image study-e4 study-rigidity study-rigidity-page
 
 $(STAMP): pyproject.toml constraints.txt
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "need $(PYTHON) on PATH (or make PYTHON=python3)"; exit 2; }
@@ -28,6 +28,21 @@ typecheck: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/run.py
+
+# Research outside the installed package (studies/README.md): each rewrites its page under
+# docs/. Run on a quiet machine; STUDY='--workers 1' (say) passes flags on.
+study-e4: $(STAMP)
+	$(BIN)/python -m studies.e4 scenarios/paper-e4.toml --out docs/e4 $(STUDY)
+
+# Both studies of docs/RIGIDITY.md, each then the page (the page gives their last run
+# times: 0.3 and 21.3 min on 2 workers).
+study-rigidity: $(STAMP)
+	$(BIN)/python -m studies.rigidity rigid $(STUDY)
+	$(BIN)/python -m studies.rigidity topology $(STUDY)
+
+# docs/RIGIDITY.md and its figures from the data files alone (seconds).
+study-rigidity-page: $(STAMP)
+	$(BIN)/python -m studies.rigidity page
 
 # The image of every Python service (Dockerfile). Offline when deploy/wheels/ holds the
 # wheels (deploy/download-wheels.sh, run where the package index is reachable), from the

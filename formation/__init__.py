@@ -4,9 +4,9 @@ Huang, Yu, Wu, *Control of Multi-Agent Formations with Only Shape Constraints*, 
 slips fixed as in DESIGN.md §1. Modules: ``graph`` (rigidity, triangular complement),
 ``rigidity`` (r, R, L), ``shapes``, ``scales`` (s_c*, s*, D_hat), ``laws`` (weights and
 velocities), ``control`` (FormationLaw), ``simulate``, ``metrics``, ``gains`` (Pi),
-``localization`` (bearing-only target localisation), ``advice`` (start-up gain advice),
-``rigid`` (rigid graphs beyond minimal ones), ``topology`` (enumerating minimally rigid
-graphs) and ``batch`` (many graphs' Euler runs at once, for the studies of docs/RIGIDITY.md).
+``localization`` (bearing-only target localisation), ``advice`` (start-up gain advice)
+and ``rigid`` (rigid graphs beyond minimal ones). The studies of docs/RIGIDITY.md keep their
+own mathematics (enumerating minimally rigid graphs, batched runs) in studies/rigidity/.
 """
 
 from shapeform.formation.control import FormationLaw, LawSpec

@@ -43,8 +43,6 @@ COMMAND_MODULES: tuple[str, ...] = (
     "localizer",
     "bridge",
     "up",
-    "e4",
-    "study",
     "record",
     "replay",
     "view",

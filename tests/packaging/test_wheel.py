@@ -3,7 +3,8 @@
 One installed name (issue 15): ``import shapeform.agent`` works and ``import agent`` does
 not; the bundled scenarios are package data (``shapeform simulate paper-e1`` by name);
 ``shapeform demo`` runs up + record + analyse there; every package folder of the checkout is
-in the wheel. Dependencies come from the package index with the project's pins
+in the wheel, and the research (studies/, issue 25.3) is not: no studies folder, no research
+command. Dependencies come from the package index with the project's pins
 (``constraints.txt``), as a user's ``pip install`` would get them.
 """
 
@@ -97,6 +98,28 @@ def test_every_package_folder_is_in_the_wheel(installed: tuple[Path, Path]) -> N
         for path in (REPO / folder).glob("*.py"):
             assert f"shapeform/{folder}/{path.name}" in names, path
     assert "shapeform/scenarios/paper-e1.toml" in names
+    research = [
+        n
+        for n in names
+        if n.startswith(("studies/", "shapeform/studies/"))
+        or n.startswith(("shapeform/commands/study", "shapeform/commands/e4"))
+        or n in ("shapeform/formation/batch.py", "shapeform/formation/topology.py")
+    ]
+    assert research == []
+
+
+def test_the_installed_cli_lists_no_research_command(
+    installed: tuple[Path, Path], tmp_path: Path
+) -> None:
+    shapeform = installed[0] / "shapeform"
+    listed = _run(installed[0], tmp_path, shapeform, "--help")
+    assert listed.returncode == 0 and "simulate" in listed.stdout, listed.stderr
+    for name in ("e4", "study"):
+        assert f"    {name} " not in listed.stdout, listed.stdout
+        refused = _run(installed[0], tmp_path, shapeform, name)
+        assert refused.returncode == 2 and f"invalid choice: '{name}'" in refused.stderr
+    studies = _run(installed[0], tmp_path, installed[0] / "python", "-c", "import studies")
+    assert studies.returncode != 0 and "ModuleNotFoundError" in studies.stderr
 
 
 def test_one_name_is_importable_and_the_folders_are_not(

@@ -2,15 +2,16 @@
 
 For the paper's topology conjecture (its §7.2 and conclusion: "the underlying topology with
 a smaller number of triangular complement edges may always cost less"), tested by
-``shapeform study topology`` (docs/RIGIDITY.md).
+``python -m studies.rigidity topology`` (docs/RIGIDITY.md).
 
 * :func:`laman_graphs` lists every labelled minimally rigid (Laman) graph on ``n`` agents
   by Henneberg's theorem: each one on ``n`` vertices is a type I move (a new vertex joined
   to two others) or a type II move (an edge ``(a, b)`` split by a new vertex also joined to
   a third ``c``) applied to one on ``n - 1`` vertices (Henneberg 1911; Laman 1970). The new
   vertex takes every label in turn, so labelled graphs are produced, each once after
-  de-duplication. Counted: 1, 6, 110, 3777 for n = 3..6, checked in tests/formation against
-  a brute-force rank test of every edge subset and against OEIS A227117 up to isomorphism.
+  de-duplication. Counted: 1, 6, 100, 3355 for n = 3..6, checked in tests/studies/test_laman.py
+  against a brute-force rank test of every edge subset and against OEIS A227117 up to
+  isomorphism.
 * :func:`henneberg_sample` draws distinct labelled graphs beyond that (n >= 7), each a random
   Henneberg construction (``formation.graph.henneberg_graph``) under a random relabelling.
 
@@ -23,8 +24,7 @@ from collections.abc import Iterable
 from itertools import combinations
 
 import numpy as np
-from shapeform.formation.errors import GraphError
-from shapeform.formation.graph import henneberg_graph
+from shapeform.formation import GraphError, henneberg_graph
 
 __all__ = [
     "Graph",

@@ -1,4 +1,4 @@
-"""docs/RIGIDITY.md, generated from the studies' data files (``shapeform study page``).
+"""docs/RIGIDITY.md, generated from the studies' data files (``python -m studies.rigidity page``).
 
 Every number on the page comes from ``docs/rigidity/topology.json``, ``rigid.json`` and
 the run tables next to them; the derivation is :mod:`formation.rigid`'s, in words.
@@ -11,60 +11,11 @@ from typing import Any
 
 import numpy as np
 
-from shapeform.commands.study_data import read_csv, read_json
-from shapeform.commands.study_plots import plot_j_vs_gprime, plot_rho, plot_rigid
+from studies.rigidity.data import read_csv, read_json
+from studies.rigidity.derivation import DERIVATION
+from studies.rigidity.plots import plot_j_vs_gprime, plot_rho, plot_rigid
 
 __all__ = ["write_page", "verdict"]
-
-DERIVATION = """\
-### What changes for a graph with redundant edges
-
-Nothing in the law's form. With `m >= 2n - 3` edges (rank `2n - 3`):
-
-* `s*(z) = (r^T R R^T Sbar) / (Sbar^T R R^T Sbar)` and `V = |r - s* Sbar|^2` are defined for
-  any edge set. `s_D = |R^T Sbar|^2 > 0` holds for every graph, with no assumption: `R z = 2r`
-  (`r` is quadratic in `z`), so `z . (R^T Sbar) = 2 r . Sbar > 0` - a positive vector is
-  never a self-stress.
-* `R R^T Sbar = (D_hat r_hat)[:m]` rests on the cosine law for two edges that share a vertex,
-  `(R R^T)_kl = r_k + r_l - r_g`, whichever graph the third side `g` lies in. With more edges
-  more triangles close inside `G` (their `g` is a column of a `G`-edge); in `K_n` all do and
-  `G'` is empty. So `D_hat`, the weights `w = M_hat^T (r - s* Sbar)` (one per edge of
-  `G_tri = G^2`) and `u = -R_hat^T w = -(s_D^2/2) grad V` are the minimal case's formulas
-  with `m` rows. What changes is their size: an extra edge between agents at hop distance 2
-  takes that pair out of `G'`; one between agents further apart can bring new 2-hop pairs in.
-  Each agent still needs the global `w` and its 1- and 2-hop neighbours' positions.
-* The shape must be *consistent*: a minimally rigid graph's length map has full rank `m`, so
-  every `Sbar` near a realisable one is realisable; with `m - (2n - 3)` redundant edges the
-  realisable `r` form a `(2n - 3)`-dimensional set in `R^m`, and `Sbar` must meet that many
-  more conditions. `formation.rigid.check_consistent_shape` realises the lengths
-  (trilateration with backtracking over mirror choices, then least squares) and refuses with
-  the residual otherwise; shapes given as points are consistent by construction.
-
-Checked in `tests/formation/test_rigid.py`: the law against finite differences of `V` and
-against the literal `M_hat` on random rigid graphs (Henneberg plus 1-4 edges, and `K_n`), the
-`D_hat` identity, `z . R^T Sbar = 2 r . Sbar`, bit-identical per-agent velocities, and the
-Hessian below.
-
-### What of the paper's stability argument still holds
-
-* **Holds, for any graph:** the law is a gradient flow, `dV/dt = -(k/2) |grad V|^2 <= 0`
-  (unsaturated), and `V = 0` exactly when `r` is proportional to `Sbar`.
-* **Holds, and is sharper than the paper's local claim:** at a desired configuration that is
-  infinitesimally rigid, the Hessian of `V` is `2 J^T J` with `J = dd/dz`, whose kernel is
-  exactly the 4 similarity directions (2 translations, rotation, scale): the set of similar
-  geometries is a Morse-Bott minimum, hence locally exponentially stable - for minimal and
-  redundant graphs alike. The test finds exactly 4 zero eigenvalues for n = 5, 6, 8 with 2
-  redundant edges.
-* **Lost:** the paper's step "`rank R_hat^T M_hat^T = 2n - 3`, so `grad V = 0` only on the
-  shape" needs `m = 2n - 3`. With redundancy `R^T` has a kernel, the self-stresses (dimension
-  `m - (2n - 3)` at a generic `z`), so critical points with `d = r - s* Sbar != 0` are not
-  excluded, and `L = |R^T d|^2` - the DOS and `J`'s integrand - can vanish off the shape.
-  The exponential bound through the smallest eigenvalue of `R M M^T R^T` (an `m x m` matrix
-  of rank at most `2n - 3`) is 0 and proves nothing; near the shape `d` lies in the range of
-  `R` to first order, which is where the Morse-Bott argument takes over. Which starts reach
-  the shape is therefore only observed, below; `shape_error` (`|r - s Sbar| / |r|`), not `L`,
-  certifies convergence.
-"""
 
 
 def _num(x: float | None, digits: int = 3) -> str:
@@ -257,20 +208,23 @@ def _reproduce(topo: dict[str, Any] | None, rigid: dict[str, Any] | None) -> lis
     lines = ["## Reproduce", "", "```"]
     if rigid is not None:
         lines.append(
-            ".venv/bin/shapeform study rigid       # docs/rigidity/rigid*.*, then this page"
+            ".venv/bin/python -m studies.rigidity rigid       # docs/rigidity/rigid*.*, then this "
+            "page"
         )
     if topo is not None:
         lines.append(
-            ".venv/bin/shapeform study topology    # docs/rigidity/topology*.*, counterexamples/"
+            ".venv/bin/python -m studies.rigidity topology    # docs/rigidity/topology*.*, "
+            "counterexamples/"
         )
     lines += [
-        ".venv/bin/shapeform study page        # this page and the figures from the data alone",
+        ".venv/bin/python -m studies.rigidity page        # this page and the figures from the "
+        "data alone",
         "```",
         "",
     ]
     for name, study in (("rigid", rigid), ("topology", topo)):
         if study is not None:
-            lines.append(f"* `study {name}`: {_load(study['environment'])}.")
+            lines.append(f"* `{name}`: {_load(study['environment'])}.")
     lines += [
         "",
         "The defaults are the runs on this page (seed 21); `--workers`, `--sizes`, `--instances`,",
@@ -278,10 +232,12 @@ def _reproduce(topo: dict[str, Any] | None, rigid: dict[str, Any] | None) -> lis
             "`--samples`, `--duration`, `--normalize`, `--gain` change them. The same seed gives "
             "the same"
         ),
-        "data whatever the number of workers. Code: `formation/rigid.py`, `formation/topology.py`,",
-        "`formation/batch.py` (mathematics), `shapeform/commands/study*.py` (runs, statistics,",
-        "figures, this page); tests: `tests/formation/test_rigid.py`, `test_topology.py`,",
-        "`test_batch.py`, `tests/shapeform/test_study.py`.",
+        "data whatever the number of workers. Run from the repository root (`make",
+        "study-rigidity` runs both studies, `make study-rigidity-page` the page). Code:",
+        "`formation/rigid.py`, `studies/rigidity/laman.py`, `studies/rigidity/batch.py`",
+        "(mathematics), `studies/rigidity/*.py` (runs, statistics, figures, this page); tests:",
+        "`tests/formation/test_rigid.py`, `tests/studies/test_laman.py`, `test_batch.py`,",
+        "`test_rigidity.py`.",
         "",
     ]
     return lines
@@ -297,9 +253,10 @@ def write_page(data: Path, page: Path) -> list[Path]:
         "The paper's conclusion leaves two questions open besides decentralisation (issue 21):",
         "lifting the restriction to minimally rigid graphs, and its conjecture that a topology",
         "with fewer triangular complement edges always costs less. This page answers both with",
-        "the project's own law and simulator. It is generated by `shapeform study page` from the",
-        "data files in `docs/rigidity/`, which `shapeform study rigid` and `shapeform study",
-        "topology` write; do not edit it by hand.",
+        "the project's own law and simulator. It is generated by `python -m studies.rigidity",
+        "page` (studies/rigidity/page.py) from the data files in `docs/rigidity/`, which",
+        "`python -m studies.rigidity rigid` and `python -m studies.rigidity topology` write; do",
+        "not edit it by hand.",
         "",
         "## Short answers",
         "",
@@ -336,7 +293,7 @@ def _rigid_section(rigid: dict[str, Any]) -> list[str]:
         DERIVATION,
         "### Measured",
         "",
-        f"`shapeform study rigid` ({_load(rigid['environment'])}). For n = "
+        f"`python -m studies.rigidity rigid` ({_load(rigid['environment'])}). For n = "
         f"{', '.join(map(str, plan['sizes']))}, {plan['seeds']} seeded instances each (a desired "
         "shape, RMS radius 1 m, and a start: the shape moved, turned, scaled by 0.8-1.25 and "
         "perturbed by 0.1, 0.25 or 0.5 m), a random Henneberg graph and the same graph plus k "
@@ -372,11 +329,12 @@ def _topology_section(topo: dict[str, Any], rows: list[dict[str, Any]]) -> list[
     return [
         '## 2. "Fewer triangular complement edges cost less"',
         "",
-        f"`shapeform study topology` ({_load(topo['environment'])}). Instances ({sizes}) as above; "
+        f"`python -m studies.rigidity topology` ({_load(topo['environment'])}). Instances "
+        f"({sizes}) as above; "
         "for each, every labelled minimally rigid graph on the agents (n <= 6: all of them, "
-        "`formation.topology.laman_graphs`; beyond, one seeded sample of distinct Henneberg "
+        "`studies.rigidity.laman.laman_graphs`; beyond, one seeded sample of distinct Henneberg "
         f"constructions, {samples}) is run with the same law: {_law(s)}. "
-        "The counts, checked in `tests/formation/test_topology.py` against a brute-force rank test "
+        "The counts, checked in `tests/studies/test_laman.py` against a brute-force rank test "
         "of every edge subset, Laman's counting condition and OEIS A227117 up to isomorphism: "
         "6 labelled graphs for n = 4 (all with |G'| = 1), 100 for n = 5 (all |G'| = 3), 3355 for "
         "n = 6 (540 with |G'| = 5, 2815 with 6). So n = 6 is the first size with a choice of "

@@ -1,6 +1,6 @@
 """Enumeration of minimally rigid graphs against independent counts.
 
-Three independent checks of :func:`formation.topology.laman_graphs` (Henneberg closure):
+Three independent checks of :func:`studies.rigidity.laman.laman_graphs` (Henneberg closure):
 1. a brute force over every ``(2n-3)``-edge subset of ``K_n`` with the generic rank test
    (rank ``2n - 3`` at a random configuration);
 2. Laman's count condition (Laman 1970, Pollaczek-Geiringer 1927): ``m = 2n - 3`` and every
@@ -19,7 +19,8 @@ import numpy as np
 import pytest
 from shapeform.formation import GraphError, build_graph
 from shapeform.formation.graph import rigidity_rank
-from shapeform.formation.topology import (
+
+from studies.rigidity.laman import (
     canonical,
     complement_size,
     henneberg_sample,

@@ -3,12 +3,12 @@
 The paper (§7.2 and its conclusion) infers from four six-agent graphs that "the underlying
 topology with a smaller number of triangular complement edges may always cost less during
 convergence". Here, for each seeded instance (one desired shape and one initial geometry,
-:mod:`shapeform.commands.study_common`), every minimally rigid graph on the agents (all of
-them for n <= 6, :func:`formation.topology.laman_graphs`; a seeded sample of Henneberg
+:mod:`studies.rigidity.common`), every minimally rigid graph on the agents (all of
+them for n <= 6, :func:`studies.rigidity.laman.laman_graphs`; a seeded sample of Henneberg
 constructions beyond) is run with the same varying-scale law, normalisation and gain
-(:func:`formation.batch.simulate_batch`, adaptive steps: the continuous law as
+(:func:`studies.rigidity.batch.simulate_batch`, adaptive steps: the continuous law as
 ``shapeform simulate`` integrates it), and ``J``, the time to converge and the route are related to
-``|G'|`` by :mod:`shapeform.commands.study_stats`. The conjecture as stated ("always") is a
+``|G'|`` by :mod:`studies.rigidity.stats`. The conjecture as stated ("always") is a
 claim about every pair of graphs: a *counterexample* is a pair with ``|G1'| < |G2'|`` and
 ``J1 > J2`` for the same instance; each instance's strongest one (both runs ending in the
 shape) is kept with the scenario files that reproduce it.
@@ -22,7 +22,8 @@ from typing import Any
 
 import numpy as np
 
-from shapeform.commands.study_common import (
+from studies.rigidity.batch import PairFrame
+from studies.rigidity.common import (
     SIMILAR_TOL,
     Instance,
     Settings,
@@ -30,8 +31,7 @@ from shapeform.commands.study_common import (
     parallel_map,
     scenario_toml,
 )
-from shapeform.formation.batch import PairFrame
-from shapeform.formation.topology import Graph, complement_size, henneberg_sample, laman_graphs
+from studies.rigidity.laman import Graph, complement_size, henneberg_sample, laman_graphs
 
 __all__ = [
     "ENUMERATE_UP_TO",
@@ -149,7 +149,8 @@ def witness_scenarios(
         g = witness[role]
         name = f"topology-n{witness['n']}-i{witness['instance']}-g{g['graph']}"
         comment = (
-            f"shapeform study topology: n = {witness['n']}, instance {witness['instance']}, "
+            f"python -m studies.rigidity topology: n = {witness['n']}, "
+            f"instance {witness['instance']}, "
             f"graph {g['graph']} (|G'| = {g['gprime']}, J = {g['cost_J']:.6g}); reproduce with "
             "`shapeform simulate FILE --json` (cost_J; its time_to_converge is at 1e-3)"
         )

@@ -1,6 +1,6 @@
 """Rigid graphs with redundant edges, measured (issue 21 part 1, docs/RIGIDITY.md).
 
-For each ``n`` and seeded instance (:mod:`shapeform.commands.study_common`): a random
+For each ``n`` and seeded instance (:mod:`studies.rigidity.common`): a random
 minimally rigid graph (Henneberg) and the same graph with ``k`` extra random edges, nested
 (``k = 1`` is contained in ``k = 2``, ...), all run to the same shape from the same start
 with the same law. Three runs per graph: *intact*; *edge lost*, one edge of the minimal
@@ -8,7 +8,7 @@ graph (the same link for every ``k``) gone at ``loss_time``; *agent lost*, one a
 same for every ``k``) gone at ``loss_time``, the rest going on as an ``n - 1`` formation.
 A run *keeps the shape* when it ends with the remaining agents similar to the remaining
 desired points (Procrustes distance below ``SIMILAR_TOL``). Runs use
-:func:`formation.batch.simulate_batch` (adaptive steps); a few are re-run with one
+:func:`studies.rigidity.batch.simulate_batch` (adaptive steps); a few are re-run with one
 :class:`formation.control.FormationLaw` per graph (``rigidity="rigid"``) and the ODE
 solver as a cross-check.
 """
@@ -19,15 +19,15 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-
-from shapeform.commands.study_common import Settings, make_instance, parallel_map
-from shapeform.commands.study_topology import outcome
 from shapeform.formation import FormationLaw, LawSpec, build_graph, henneberg_graph
-from shapeform.formation.batch import BatchResult, PairFrame
 from shapeform.formation.metrics import run_metrics
 from shapeform.formation.rigid import is_rigid, without_agent, without_edges
 from shapeform.formation.shapes import shape_from_points
 from shapeform.formation.simulate import simulate_ode
+
+from studies.rigidity.batch import BatchResult, PairFrame
+from studies.rigidity.common import Settings, make_instance, parallel_map
+from studies.rigidity.topology import outcome
 
 __all__ = ["RigidPlan", "DEFAULT_RIGID_PLAN", "Case", "cases_for", "run_rigid_n", "run_rigid"]
 
@@ -204,7 +204,7 @@ def crosscheck(plan: RigidPlan, n: int) -> list[dict[str, Any]]:
 
 def run_rigid(
     plan: RigidPlan, *, workers: int, progress: Any = None
-) -> tuple[list[dict], list[dict]]:
+) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
     """All sizes (in parallel) and the cross-checks: ``(rows, crosschecks)``."""
     per_n = parallel_map(
         run_rigid_n, [(n, plan) for n in plan.sizes], workers=workers, progress=progress

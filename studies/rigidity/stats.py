@@ -97,7 +97,9 @@ def bootstrap_ci(
     return float(lo), float(hi)
 
 
-def _classes(g: np.ndarray, j: np.ndarray, t: np.ndarray, route: np.ndarray) -> list[dict]:
+def _classes(
+    g: np.ndarray, j: np.ndarray, t: np.ndarray, route: np.ndarray
+) -> list[dict[str, Any]]:
     return [
         {
             "gprime": int(c),

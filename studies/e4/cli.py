@@ -1,10 +1,11 @@
-"""`shapeform e4 [SCENARIO] --out docs/e4`: regenerate the E4 study (figures, summary.json, table).
+"""`python -m studies.e4 [SCENARIO] [--out docs/e4]`: regenerate the E4 study (figures,
+summary.json, table); ``make study-e4``.
 
-Runs :func:`shapeform.commands.e4_study.run_study` on the 3-agent scenario (default
+Runs :func:`studies.e4.study.run_study` on the 3-agent scenario (default
 ``scenarios/paper-e4.toml``) with a near target (default: the scenario's ``[target]``) and a
-far one, writes the PNGs of :mod:`shapeform.commands.e4_plots` and ``summary.json`` to
-``--out``, and prints the comparison table (or the summary with ``--json``). docs/E4.md
-quotes this output.
+far one, writes the PNGs of :mod:`studies.e4.plots` and ``summary.json`` to ``--out``
+(default the repository's docs/e4), and prints the comparison table (or the summary with
+``--json``). docs/E4.md quotes this output.
 """
 
 from __future__ import annotations
@@ -15,14 +16,28 @@ import math
 from pathlib import Path
 from typing import Any
 
-from shapeform.commands.e4_study import E4Case, default_cases, run_study
-from shapeform.commands.scenario_args import fail
-from shapeform.errors import ShapeformError, UsageError
-from shapeform.scenario import Scenario, load_scenario
+from shapeform.scenario import Scenario
 
-__all__ = ["DEFAULT_SCENARIO", "DEFAULT_FAR", "register", "run", "format_table"]
+from shapeform.api import load
+from shapeform.errors import UsageError
+from studies.command import run_command
+from studies.e4.study import E4Case, default_cases, run_study
 
-DEFAULT_SCENARIO = "paper-e4"  # bundled (shapeform.scenario.resolve_scenario)
+__all__ = [
+    "PROG",
+    "DEFAULT_SCENARIO",
+    "DEFAULT_OUT",
+    "DEFAULT_FAR",
+    "build_parser",
+    "main",
+    "run",
+    "format_table",
+]
+
+PROG = "python -m studies.e4"
+DEFAULT_SCENARIO = "paper-e4"  # bundled (shapeform.api.load)
+#: The repository's docs/e4, wherever the study is started from.
+DEFAULT_OUT = Path(__file__).resolve().parents[2] / "docs" / "e4"
 #: The far target: about 23 m from the formation's centroid, ~7 formation sizes away.
 DEFAULT_FAR = (20.0, 15.0)
 
@@ -47,10 +62,12 @@ def _positive_int(text: str) -> int:
     return value
 
 
-def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    """Add the ``e4`` subcommand."""
-    p = sub.add_parser(
-        "e4", help="regenerate the E4 study: DOS and det I, constant vs varying scale"
+def build_parser() -> argparse.ArgumentParser:
+    """The study's parser (its ``func`` is :func:`run`)."""
+    p = argparse.ArgumentParser(
+        prog=PROG,
+        description="Regenerate the E4 study (docs/E4.md): DOS and det I, constant vs "
+        "varying scale.",
     )
     p.add_argument(
         "scenario",
@@ -60,7 +77,10 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         help=f"3-agent scenario TOML (default {DEFAULT_SCENARIO})",
     )
     p.add_argument(
-        "--out", type=Path, default=Path("docs/e4"), help="directory for the PNGs and summary.json"
+        "--out",
+        type=Path,
+        default=DEFAULT_OUT,
+        help="directory for the PNGs and summary.json (default the repository's docs/e4)",
     )
     p.add_argument(
         "--near",
@@ -102,6 +122,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "--json", action="store_true", help="print the summary JSON instead of the table"
     )
     p.set_defaults(func=run)
+    return p
 
 
 def _num(value: float | None) -> str:
@@ -154,31 +175,48 @@ def _cases(scenario: Scenario, text: str | None) -> list[E4Case] | None:
     return [known[slug] for slug in wanted]
 
 
-def run(args: argparse.Namespace) -> int:
-    """Run the study, write figures and summary.json; 0 on success, 2 on a bad scenario."""
-    from shapeform.commands.e4_plots import write_figures
-
+def _display(path: Path) -> str:
+    """``path`` relative to the working directory when it lies below it (the summary names
+    ``docs/e4``, not this machine's checkout)."""
     try:
-        scenario = load_scenario(args.scenario)
-        near = args.near or (scenario.target.position if scenario.target else None)
-        if near is None:
-            return fail(f"{args.scenario} has no [target]; give --near X,Y")
-        if args.duration <= 0 or not math.isfinite(args.duration):
-            return fail(f"--duration must be a positive number of seconds, found {args.duration}")
-        study = run_study(
-            scenario,
-            {"near": tuple(near), "far": args.far},
-            cases=_cases(scenario, args.cases),
-            duration=args.duration,
-            samples=args.samples,
-            max_doublings=max(0, args.max_doublings),
-        )
-    except ShapeformError as exc:
-        return fail(str(exc), exc=exc)
+        return str(path.resolve().relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(path)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the study, write figures and summary.json; 0 on success. A bad scenario or flag
+    raises a ShapeformError (:func:`main` prints it as one line, exit 2)."""
+    from studies.e4.plots import write_figures
+
+    scenario = load(args.scenario).scenario
+    near = args.near or (scenario.target.position if scenario.target else None)
+    if near is None:
+        raise UsageError(f"{args.scenario} has no [target]; give --near X,Y")
+    if args.duration <= 0 or not math.isfinite(args.duration):
+        raise UsageError(f"--duration must be a positive number of seconds, found {args.duration}")
+    study = run_study(
+        scenario,
+        {"near": tuple(near), "far": args.far},
+        cases=_cases(scenario, args.cases),
+        duration=args.duration,
+        samples=args.samples,
+        max_doublings=max(0, args.max_doublings),
+    )
     summary = study.summary()
     summary["scenario"] = scenario.source
-    summary["command"] = "shapeform e4 " + " ".join(
-        [scenario.source, "--out", str(args.out), "--far", f"{args.far[0]:g},{args.far[1]:g}"]
+    summary["command"] = (
+        PROG
+        + " "
+        + " ".join(
+            [
+                scenario.source,
+                "--out",
+                _display(args.out),
+                "--far",
+                f"{args.far[0]:g},{args.far[1]:g}",
+            ]
+        )
     )
     figures = write_figures(study, args.out)
     (args.out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
@@ -188,3 +226,8 @@ def run(args: argparse.Namespace) -> int:
         print(format_table(summary))
         print("wrote " + ", ".join(str(p) for p in [*figures, args.out / "summary.json"]))
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m studies.e4 ...``: the exit code (2 for bad input, one line on stderr)."""
+    return run_command(build_parser(), argv)

@@ -1,15 +1,16 @@
-"""`shapeform study rigid|topology|page`: the two studies of issue 21 and their page.
+"""`python -m studies.rigidity rigid|topology|page`: the two studies of issue 21 and their
+page, docs/RIGIDITY.md (``make study-rigidity``, ``make study-rigidity-page``).
 
-* ``study rigid``: rigid graphs with redundant edges against minimal ones, and the loss of
-  an edge or an agent mid-run (:mod:`shapeform.commands.study_rigid`).
-* ``study topology``: the paper's conjecture that fewer triangular complement edges cost
-  less, over every minimally rigid graph (n <= 6) or a seeded sample
-  (:mod:`shapeform.commands.study_topology`, :mod:`shapeform.commands.study_stats`).
-* ``study page``: docs/RIGIDITY.md and its figures from the data files alone.
+* ``rigid``: rigid graphs with redundant edges against minimal ones, and the loss of an edge
+  or an agent mid-run (:mod:`studies.rigidity.rigid`).
+* ``topology``: the paper's conjecture that fewer triangular complement edges cost less,
+  over every minimally rigid graph (n <= 6) or a seeded sample
+  (:mod:`studies.rigidity.topology`, :mod:`studies.rigidity.stats`).
+* ``page``: docs/RIGIDITY.md and its figures from the data files alone.
 
-Each study writes its data files to ``--out`` (default docs/rigidity), then the page. Runs
-are spread over ``--workers`` processes (default 2); the same seed gives the same data
-whatever the number of workers.
+Each study writes its data files to ``--out`` (default the repository's docs/rigidity),
+then the page (``--page``, default docs/RIGIDITY.md). Runs are spread over ``--workers``
+processes (default 2); the same seed gives the same data whatever the number of workers.
 """
 
 from __future__ import annotations
@@ -21,12 +22,30 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from shapeform.commands.study_common import Settings
-from shapeform.commands.study_data import load_snapshot
-from shapeform.errors import UsageError
 from shapeform.protocols.vocabulary import NORMALIZATIONS
 
-__all__ = ["register", "run_rigid_study", "run_topology_study", "run_page", "parse_sizes"]
+from shapeform.errors import UsageError
+from studies.command import run_command
+from studies.rigidity.common import Settings
+from studies.rigidity.data import load_snapshot
+
+__all__ = [
+    "PROG",
+    "DEFAULT_OUT",
+    "DEFAULT_PAGE",
+    "build_parser",
+    "main",
+    "run_rigid_study",
+    "run_topology_study",
+    "run_page",
+    "parse_sizes",
+]
+
+PROG = "python -m studies.rigidity"
+_DOCS = Path(__file__).resolve().parents[2] / "docs"
+#: The repository's data directory and page, wherever the study is started from.
+DEFAULT_OUT = _DOCS / "rigidity"
+DEFAULT_PAGE = _DOCS / "RIGIDITY.md"
 
 MAX_AGENTS = 12
 MAX_COUNT = 100_000
@@ -56,19 +75,23 @@ def _per_size(text: str, sizes: list[int], *, flag: str) -> dict[int, int]:
     return dict(zip(sizes, counts, strict=True))
 
 
-def _common(p: argparse.ArgumentParser, *, duration: float) -> None:
+def _paths(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--out",
         type=Path,
-        default=Path("docs/rigidity"),
-        help="data directory (default docs/rigidity)",
+        default=DEFAULT_OUT,
+        help="data directory (default the repository's docs/rigidity)",
     )
     p.add_argument(
         "--page",
         type=Path,
-        default=Path("docs/RIGIDITY.md"),
-        help="page to regenerate (default docs/RIGIDITY.md)",
+        default=DEFAULT_PAGE,
+        help="page to regenerate (default the repository's docs/RIGIDITY.md)",
     )
+
+
+def _common(p: argparse.ArgumentParser, *, duration: float) -> None:
+    _paths(p)
     p.add_argument(
         "--seed", type=int, default=21, help="seed of every instance and graph sample (default 21)"
     )
@@ -95,10 +118,13 @@ def _common(p: argparse.ArgumentParser, *, duration: float) -> None:
     )
 
 
-def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    """Add ``study`` with its ``rigid``, ``topology`` and ``page`` subcommands."""
-    p = sub.add_parser(
-        "study", help="issue 21: rigid graphs beyond minimal, the topology conjecture"
+def build_parser() -> argparse.ArgumentParser:
+    """The parser with its ``rigid``, ``topology`` and ``page`` subcommands (each sets
+    ``func``)."""
+    p = argparse.ArgumentParser(
+        prog=PROG,
+        description="Issue 21 (docs/RIGIDITY.md): rigid graphs beyond minimal ones, and the "
+        "topology conjecture.",
     )
     inner = p.add_subparsers(dest="study", required=True, metavar="{rigid,topology,page}")
     r = inner.add_parser(
@@ -141,19 +167,9 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     g = inner.add_parser(
         "page", help="regenerate docs/RIGIDITY.md and its figures from the data files"
     )
-    g.add_argument(
-        "--out",
-        type=Path,
-        default=Path("docs/rigidity"),
-        help="data directory (default docs/rigidity)",
-    )
-    g.add_argument(
-        "--page",
-        type=Path,
-        default=Path("docs/RIGIDITY.md"),
-        help="page (default docs/RIGIDITY.md)",
-    )
+    _paths(g)
     g.set_defaults(func=run_page)
+    return p
 
 
 def _settings(args: argparse.Namespace) -> Settings:
@@ -194,8 +210,8 @@ def _environment(before: dict[str, Any], started: float, workers: int) -> dict[s
 
 def run_rigid_study(args: argparse.Namespace) -> int:
     """Run the rigid-graph study, write rigid-runs.csv and rigid.json, then the page."""
-    from shapeform.commands.study_report import rigid_summary, write_rigid
-    from shapeform.commands.study_rigid import RigidPlan, run_rigid
+    from studies.rigidity.report import rigid_summary, write_rigid
+    from studies.rigidity.rigid import RigidPlan, run_rigid
 
     settings = _settings(args)
     extras = parse_sizes(args.extras, flag="--extras", low=0, high=20)
@@ -229,8 +245,8 @@ def run_rigid_study(args: argparse.Namespace) -> int:
 def run_topology_study(args: argparse.Namespace) -> int:
     """Run the topology study, write topology-runs.csv.gz, topology.json and the
     counterexamples' scenario files, then the page."""
-    from shapeform.commands.study_report import topology_report, write_topology
-    from shapeform.commands.study_topology import TopologyPlan, run_topology
+    from studies.rigidity.report import topology_report, write_topology
+    from studies.rigidity.topology import TopologyPlan, run_topology
 
     settings = _settings(args)
     sizes = parse_sizes(args.sizes, flag="--sizes", low=4, high=MAX_AGENTS)
@@ -251,7 +267,7 @@ def run_topology_study(args: argparse.Namespace) -> int:
 
 
 def _finish(args: argparse.Namespace, paths: list[Path]) -> int:
-    from shapeform.commands.study_page import write_page
+    from studies.rigidity.page import write_page
 
     paths += write_page(args.out, args.page)
     print("wrote " + ", ".join(str(p) for p in paths))
@@ -263,6 +279,12 @@ def run_page(args: argparse.Namespace) -> int:
     if not (args.out / "topology.json").exists() and not (args.out / "rigid.json").exists():
         raise UsageError(
             f"--out: no topology.json or rigid.json in {args.out}; "
-            "run `shapeform study rigid|topology` first"
+            f"run `{PROG} rigid|topology` first"
         )
     return _finish(args, [])
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m studies.rigidity ...``: the exit code (2 for bad input, one line on
+    stderr)."""
+    return run_command(build_parser(), argv)

@@ -1,6 +1,6 @@
 """Batched Euler runs of the varying-scale law over many graphs on the same agents.
 
-``shapeform study topology`` (docs/RIGIDITY.md) runs every minimally rigid graph on ``n``
+``python -m studies.rigidity topology`` (docs/RIGIDITY.md) runs every minimally rigid graph on ``n``
 agents from one initial geometry to one shape: thousands of runs of a few agents each.
 One :class:`formation.control.FormationLaw` per graph spends ~100 us a tick in small
 sparse-matrix calls, so here the same Euler law (:func:`formation.simulate.simulate_euler`)
@@ -11,7 +11,7 @@ and embedded in a dense ``(P, P)`` block; a graph's edges and complement are mas
 pairs. The weights are :meth:`formation.laws.VaryingScaleOperator.weights` written for a
 batch (DESIGN.md §1): ``w = [d; 0] - (c/s_D)(D + D^T) r_hat + (c s_N/s_D^2) D^T S_hat``
 (``"unit"``), times ``s_D^2`` (``"paper"``) or over ``|r|`` (``"size-free"``).
-tests/formation/test_batch.py checks the runs against ``simulate_euler`` with one
+tests/studies/test_batch.py checks the runs against ``simulate_euler`` with one
 ``FormationLaw`` per graph. Metrics follow :mod:`formation.metrics`: ``J`` a left Riemann
 sum of ``L = |R^T (r - s* Sbar)|^2``, the shape error ``|r - s Sbar| / |r|`` at the best-fit
 scale, ``time_to_converge`` the first sample after which it stays below the tolerance.
@@ -25,8 +25,7 @@ from itertools import combinations
 from typing import Any
 
 import numpy as np
-from shapeform.formation.errors import FormationError
-from shapeform.formation.graph import build_graph
+from shapeform.formation import FormationError, build_graph
 from shapeform.formation.laws import check_normalization
 from shapeform.formation.metrics import CONVERGED_TOL
 from shapeform.formation.scales import shape_matrix_d_hat
@@ -154,7 +153,7 @@ def simulate_batch(
     ``"euler"`` (the lockstep law of ``simulate_euler``; its ``J`` is first order in ``dt``,
     5-20 % above the continuous law's at 50 Hz on the study's starts) or ``"adaptive"``
     (Heun with step control over ``ticks * dt`` s, steps up to ``dt``: the continuous law,
-    as ``simulate_ode`` integrates it; tests/formation/test_batch.py)."""
+    as ``simulate_ode`` integrates it; tests/studies/test_batch.py)."""
     check_normalization(normalize)
     if integrator not in INTEGRATORS:
         raise FormationError(f"integrator must be one of {INTEGRATORS}, found {integrator!r}")

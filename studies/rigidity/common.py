@@ -15,9 +15,12 @@ import os
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from studies.rigidity.batch import BatchResult, PairFrame
 
 __all__ = [
     "MIN_GAP",
@@ -45,7 +48,7 @@ R = TypeVar("R")
 class Settings:
     """The law and run shared by every graph of a study (DESIGN.md §1, §3).
 
-    Runs integrate the continuous law (:func:`formation.batch.simulate_batch`,
+    Runs integrate the continuous law (:func:`studies.rigidity.batch.simulate_batch`,
     ``integrator="adaptive"``: Heun with step control, steps up to ``max_step`` s; its J
     agrees with ``shapeform simulate``'s ODE solver to ~1e-4). ``max_speed`` 1000 m/s is
     "no limit" that a scenario file can still say; ``rate_hz`` is only the scenario files'
@@ -67,10 +70,10 @@ class Settings:
         return int(round(self.duration / self.max_step))
 
     def run(
-        self, frame: Any, z0: np.ndarray, points: np.ndarray, duration: float | None = None
-    ) -> Any:
-        """:func:`formation.batch.simulate_batch` of ``frame`` with these settings."""
-        from shapeform.formation.batch import simulate_batch
+        self, frame: PairFrame, z0: np.ndarray, points: np.ndarray, duration: float | None = None
+    ) -> BatchResult:
+        """:func:`studies.rigidity.batch.simulate_batch` of ``frame`` with these settings."""
+        from studies.rigidity.batch import simulate_batch
 
         steps = self.steps if duration is None else int(round(duration / self.max_step))
         return simulate_batch(
@@ -93,7 +96,7 @@ class Settings:
             "gain": self.gain,
             "duration": self.duration,
             "max_speed": self.max_speed,
-            "integrator": "adaptive Heun (formation.batch), steps <= max_step",
+            "integrator": "adaptive Heun (studies.rigidity.batch), steps <= max_step",
             "max_step": self.max_step,
             "time_tol": self.time_tol,
         }

@@ -1,5 +1,6 @@
-"""`shapeform study rigid|topology|page` (issue 21): small runs end to end, the statistics
-against brute force, the counterexamples' scenario files reproducing their J."""
+"""`python -m studies.rigidity rigid|topology|page` (issue 21): small runs end to end, the
+statistics against brute force, the counterexamples' scenario files reproducing their J with
+the public API (``shapeform.simulate``, i.e. ``shapeform simulate FILE --json``)."""
 
 from __future__ import annotations
 
@@ -8,18 +9,17 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from shapeform.scenario import load_scenario
 
-from shapeform import cli
-from shapeform.commands.study_data import read_csv, read_json
-from shapeform.commands.study_stats import (
+import shapeform as sf
+from studies.rigidity import cli
+from studies.rigidity.data import read_csv, read_json
+from studies.rigidity.stats import (
     MARGIN,
     bootstrap_ci,
     pair_counts,
     spearman,
     strongest_counterexample,
 )
-from shapeform.reference import reference_run
 
 TOPOLOGY = ["--sizes", "7", "--instances", "2", "--samples", "40", "--duration", "8"]
 RIGID = ["--sizes", "6", "--seeds", "2", "--extras", "1,3", "--duration", "8"]
@@ -27,7 +27,7 @@ RIGID = ["--sizes", "6", "--seeds", "2", "--extras", "1,3", "--duration", "8"]
 
 def _study(tmp: Path, kind: str, args: list[str], *, workers: int = 1) -> Path:
     out = tmp / "data"
-    argv = ["study", kind, "--out", str(out), "--page", str(tmp / "PAGE.md")]
+    argv = [kind, "--out", str(out), "--page", str(tmp / "PAGE.md")]
     assert cli.main([*argv, *args, "--workers", str(workers)]) == 0
     return out
 
@@ -49,7 +49,7 @@ def test_topology_study_writes_data_page_and_reproducible_scenarios(topology: Pa
     for checked in report["checked"]:  # the ODE of `shapeform simulate FILE --json`
         for role in ("fewer", "more"):
             path = topology / "counterexamples" / f"n7-i{checked['instance']}-{role}.toml"
-            _, _, metrics = reference_run(load_scenario(str(path)))
+            metrics = sf.simulate(sf.load(path)).metrics
             assert metrics["cost_J"] == pytest.approx(checked["ode"][role], rel=1e-9)
             assert metrics["cost_J"] == pytest.approx(checked[role]["cost_J"], rel=1e-3)
 
@@ -65,7 +65,7 @@ def test_page_regenerates_from_the_data_alone(topology: Path) -> None:
     page = topology.parent / "PAGE.md"
     before = page.read_text()
     page.unlink()
-    assert cli.main(["study", "page", "--out", str(topology), "--page", str(page)]) == 0
+    assert cli.main(["page", "--out", str(topology), "--page", str(page)]) == 0
     assert page.read_text() == before
 
 
@@ -92,7 +92,7 @@ def test_rigid_study_end_to_end(tmp_path: Path) -> None:
     ],
 )
 def test_bad_flags_exit_2_naming_the_flag(args, match, capsys, tmp_path: Path) -> None:
-    argv = ["study", *args]
+    argv = list(args)
     if args[0] != "page":
         argv += ["--out", str(tmp_path / "d"), "--page", str(tmp_path / "P.md")]
     assert cli.main(argv) == 2

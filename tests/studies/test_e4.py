@@ -1,4 +1,5 @@
-"""The E4 study (shapeform e4): its computation on a short run, and its figures are not blank."""
+"""The E4 study (python -m studies.e4): its computation on a short run, its command line, and
+its figures are not blank."""
 
 from __future__ import annotations
 
@@ -9,11 +10,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 from matplotlib import image
-from shapeform.scenario import load_scenario
 
-from shapeform.cli import main as cli_main
-from shapeform.commands.e4_plots import write_figures
-from shapeform.commands.e4_study import E4Case, run_study
+import shapeform as sf
+from studies.e4.cli import main as cli_main
+from studies.e4.plots import write_figures
+from studies.e4.study import E4Case, run_study
 from tests.helpers import REPO
 
 SCENARIO = REPO / "scenarios" / "paper-e4.toml"
@@ -22,7 +23,7 @@ TARGETS = {"near": (2.3, 0.5), "far": (20.0, 15.0)}
 
 @pytest.fixture(scope="module")
 def study():  # type: ignore[no-untyped-def]
-    scenario = load_scenario(SCENARIO)
+    scenario = sf.load(SCENARIO).scenario
     cases = [E4Case("unit", math.inf), E4Case("paper", math.inf)]
     return run_study(scenario, TARGETS, cases=cases, duration=1.0, samples=201, max_doublings=2)
 
@@ -80,7 +81,6 @@ def test_command_writes_summary_and_figures(
     out = tmp_path / "e4"
     code = cli_main(
         [
-            "e4",
             str(SCENARIO),
             "--out",
             str(out),
@@ -105,12 +105,11 @@ def test_command_writes_summary_and_figures(
 
 
 def test_command_refuses_a_bad_scenario(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    assert cli_main(["e4", str(tmp_path / "missing.toml"), "--out", str(tmp_path)]) == 2
+    assert cli_main([str(tmp_path / "missing.toml"), "--out", str(tmp_path)]) == 2
     assert "no such scenario file" in capsys.readouterr().err
     assert (
         cli_main(
             [
-                "e4",
                 str(REPO / "scenarios" / "paper-e1.toml"),
                 "--out",
                 str(tmp_path),
@@ -121,7 +120,7 @@ def test_command_refuses_a_bad_scenario(tmp_path: Path, capsys: pytest.CaptureFi
         == 2
     )
     assert "E4 needs a 3-agent scenario" in capsys.readouterr().err
-    assert cli_main(["e4", str(SCENARIO), "--out", str(tmp_path), "--cases", "unit-sat9"]) == 2
+    assert cli_main([str(SCENARIO), "--out", str(tmp_path), "--cases", "unit-sat9"]) == 2
     assert "known: unit-free, paper-free, unit-sat2, paper-sat2" in capsys.readouterr().err
 
 
@@ -131,7 +130,7 @@ def test_figures_draw_the_study(study, tmp_path: Path, monkeypatch) -> None:  # 
     axes, each with both laws' curves on a log scale (before: only "not blank")."""
     import matplotlib.pyplot as plt
 
-    from shapeform.commands import e4_plots
+    from studies.e4 import plots as e4_plots
 
     kept = []
     close = plt.close  # e4_plots.plt is pyplot: patched below, so the real one kept here

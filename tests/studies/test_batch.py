@@ -5,13 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from shapeform.formation import FormationLaw, LawSpec, build_graph
-from shapeform.formation.batch import PairFrame, simulate_batch
 from shapeform.formation.errors import FormationError
 from shapeform.formation.metrics import run_metrics
 from shapeform.formation.rigid import rigid_graph
 from shapeform.formation.shapes import shape_from_points
 from shapeform.formation.simulate import simulate_euler, simulate_ode
-from shapeform.formation.topology import henneberg_sample, laman_graphs
+
+from studies.rigidity.batch import PairFrame, simulate_batch
+from studies.rigidity.laman import henneberg_sample, laman_graphs
 
 DT = 0.02
 

@@ -29,14 +29,14 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
-
-from shapeform.errors import UsageError
 from shapeform.formation import FormationLaw
 from shapeform.formation.localization import dos_equilateral, fisher_determinant
 from shapeform.formation.metrics import CONVERGED_TOL, dos_series, shape_error_series
 from shapeform.formation.simulate import simulate_ode
 from shapeform.protocols.vocabulary import Normalization, ScaleMode
 from shapeform.scenario import Scenario
+
+from shapeform.errors import UsageError
 
 __all__ = [
     "AXES",

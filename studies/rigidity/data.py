@@ -114,7 +114,7 @@ def read_json(path: Path) -> Any:
 
 
 def topology_rows(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """One CSV row per run from :func:`shapeform.commands.study_topology.run_instance` results."""
+    """One CSV row per run from :func:`studies.rigidity.topology.run_instance` results."""
     rows = []
     for res in results:
         for g in range(len(res["gprime"])):

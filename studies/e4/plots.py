@@ -18,7 +18,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.axes import Axes  # noqa: E402
 
-from shapeform.commands.e4_study import E4Case, E4Run, E4Study  # noqa: E402
+from studies.e4.study import E4Case, E4Run, E4Study  # noqa: E402
 
 __all__ = ["COLORS", "LOG_TIME_RATIO", "plot_case", "plot_paths", "write_figures"]
 

@@ -1,7 +1,7 @@
 """From the studies' runs to their data files: statistics, counterexamples, cross-checks.
 
-:func:`topology_report` turns :func:`study_topology.run_topology` results into the rows of
-``topology-runs.csv.gz`` and the ``topology.json`` object; the strongest counterexamples
+:func:`topology_report` turns :func:`studies.rigidity.topology.run_topology` results into the
+rows of ``topology-runs.csv.gz`` and the ``topology.json`` object; the strongest counterexamples
 of each ``n`` are re-run with the ODE solver of ``shapeform simulate``
 (:func:`formation.simulate.simulate_ode`, one :class:`FormationLaw` per graph), so that
 they do not rest on the batch's integrator. :func:`rigid_report` summarises the rigid-graph
@@ -14,21 +14,21 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from shapeform.formation import FormationLaw, LawSpec, build_graph
+from shapeform.formation.shapes import shape_from_points
+from shapeform.formation.simulate import simulate_ode
 
-from shapeform.commands.study_common import make_instance
-from shapeform.commands.study_data import (
+from studies.rigidity.common import make_instance
+from studies.rigidity.data import (
     RIGID_COLUMNS,
     TOPOLOGY_COLUMNS,
     topology_rows,
     write_csv,
     write_json,
 )
-from shapeform.commands.study_stats import summarise_instance, summarise_n
-from shapeform.commands.study_topology import TopologyPlan, witness_scenarios
-from shapeform.formation import FormationLaw, LawSpec, build_graph
-from shapeform.formation.shapes import shape_from_points
-from shapeform.formation.simulate import simulate_ode
-from shapeform.formation.topology import Graph
+from studies.rigidity.laman import Graph
+from studies.rigidity.stats import summarise_instance, summarise_n
+from studies.rigidity.topology import TopologyPlan, witness_scenarios
 
 __all__ = ["CHECKED_PER_N", "topology_report", "write_topology", "rigid_summary", "write_rigid"]
 
@@ -125,7 +125,7 @@ def topology_report(
         "environment": environment,
         "graphs": {
             str(n): (
-                f"formation.topology.laman_graphs({n}) order ({len(gs)} graphs)"
+                f"studies.rigidity.laman.laman_graphs({n}) order ({len(gs)} graphs)"
                 if n <= 6
                 else [" ".join(f"{a}-{b}" for a, b in g) for g in gs]
             )
