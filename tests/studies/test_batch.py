@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 import pytest
 from shapeform.formation import FormationLaw, LawSpec, build_graph
@@ -63,7 +65,10 @@ def test_batch_runs_rigid_and_flexible_graphs_with_their_own_shapes() -> None:
     # Per-graph points and starts; a redundant graph, a minimal one, one missing an edge.
     rng = np.random.default_rng(11)
     n = 7
-    graphs = [rigid_graph(n, 3, rng), list(henneberg_sample(n, 1, rng)[0])]
+    graphs: list[Sequence[Sequence[int]]] = [
+        rigid_graph(n, 3, rng),
+        list(henneberg_sample(n, 1, rng)[0]),
+    ]
     graphs.append(graphs[0][1:])
     points = rng.uniform(-1, 1, (3, n, 2))
     z0 = points + 0.25 * rng.standard_normal((3, n, 2))

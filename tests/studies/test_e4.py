@@ -10,11 +10,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 from matplotlib import image
+from matplotlib.figure import Figure
 
 import shapeform as sf
 from studies.e4.cli import main as cli_main
 from studies.e4.plots import write_figures
-from studies.e4.study import E4Case, run_study
+from studies.e4.study import E4Case, E4Study, run_study
 from tests.helpers import REPO
 
 SCENARIO = REPO / "scenarios" / "paper-e4.toml"
@@ -22,7 +23,7 @@ TARGETS = {"near": (2.3, 0.5), "far": (20.0, 15.0)}
 
 
 @pytest.fixture(scope="module")
-def study():  # type: ignore[no-untyped-def]
+def study() -> E4Study:
     scenario = sf.load(SCENARIO).scenario
     cases = [E4Case("unit", math.inf), E4Case("paper", math.inf)]
     return run_study(scenario, TARGETS, cases=cases, duration=1.0, samples=201, max_doublings=2)
@@ -38,7 +39,7 @@ def _not_blank(path: Path) -> None:
     assert float(np.std(pixels)) > 0.05
 
 
-def test_study_numbers_are_consistent(study) -> None:  # type: ignore[no-untyped-def]
+def test_study_numbers_are_consistent(study: E4Study) -> None:
     summary = study.summary()
     free = summary["cases"]["unit-free"]["runs"]
     v, c = free["varying"], free["optimal-constant"]
@@ -66,7 +67,7 @@ def test_study_numbers_are_consistent(study) -> None:  # type: ignore[no-untyped
     json.dumps(summary, allow_nan=False)
 
 
-def test_figures_are_written_and_not_blank(study, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+def test_figures_are_written_and_not_blank(study: E4Study, tmp_path: Path) -> None:
     written = write_figures(study, tmp_path)
     assert sorted(p.name for p in written) == sorted(
         ["e4-unit-free.png", "e4-paper-free.png", "e4-paths.png"]
@@ -124,7 +125,9 @@ def test_command_refuses_a_bad_scenario(tmp_path: Path, capsys: pytest.CaptureFi
     assert "known: unit-free, paper-free, unit-sat2, paper-sat2" in capsys.readouterr().err
 
 
-def test_figures_draw_the_study(study, tmp_path: Path, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+def test_figures_draw_the_study(
+    study: E4Study, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     """What is drawn: the route figure has every agent's route of both laws through the
     study's positions; each case figure has a DOS and a det I panel per target, on both
     axes, each with both laws' curves on a log scale (before: only "not blank")."""
@@ -132,7 +135,7 @@ def test_figures_draw_the_study(study, tmp_path: Path, monkeypatch) -> None:  # 
 
     from studies.e4 import plots as e4_plots
 
-    kept = []
+    kept: list[Figure] = []
     close = plt.close  # e4_plots.plt is pyplot: patched below, so the real one kept here
     monkeypatch.setattr(e4_plots.plt, "close", kept.append)  # keep each figure to inspect
     try:
@@ -154,7 +157,7 @@ def test_figures_draw_the_study(study, tmp_path: Path, monkeypatch) -> None:  # 
             assert len(fig.axes) == 2 * (1 + len(study.targets))
             for panel in fig.axes:
                 assert panel.get_yscale() == "log"
-                labels = [line.get_label() for line in panel.get_lines()]
+                labels = [str(line.get_label()) for line in panel.get_lines()]
                 assert any("varying" in label for label in labels), labels
                 assert any("constant" in label for label in labels), labels
             assert {a.get_title() for a in fig.axes} >= {"DOS to the equilateral shape"}

@@ -74,7 +74,7 @@ def test_the_package_neither_ships_nor_imports_the_studies() -> None:
         for line in (REPO / "Dockerfile").read_text(encoding="utf-8").splitlines()
         if line.startswith("COPY ")
     ]
-    assert "formation" in copied and "studies" not in copied
+    assert copied and not [c for c in copied if "studies" in Path(c).parts]
     offenders = [
         f"{path.relative_to(REPO)}:{line} {module}"
         for folder in _package_folders()

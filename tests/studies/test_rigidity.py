@@ -130,5 +130,7 @@ def test_spearman_and_bootstrap() -> None:
     assert spearman(x, x**3) == pytest.approx(1.0)
     assert spearman(x, -x) == pytest.approx(-1.0)
     assert spearman(np.ones(5), x[:5]) is None
-    lo, hi = bootstrap_ci(np.linspace(0, 1, 50), np.random.default_rng(0))
+    ci = bootstrap_ci(np.linspace(0, 1, 50), np.random.default_rng(0))
+    assert ci is not None
+    lo, hi = ci
     assert lo < 0.5 < hi and hi - lo < 0.3
