@@ -2,16 +2,19 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 import pytest
 from shapeform.formation import FormationLaw, LawSpec, build_graph
-from shapeform.formation.batch import PairFrame, simulate_batch
 from shapeform.formation.errors import FormationError
 from shapeform.formation.metrics import run_metrics
 from shapeform.formation.rigid import rigid_graph
 from shapeform.formation.shapes import shape_from_points
 from shapeform.formation.simulate import simulate_euler, simulate_ode
-from shapeform.formation.topology import henneberg_sample, laman_graphs
+
+from studies.rigidity.batch import PairFrame, simulate_batch
+from studies.rigidity.laman import henneberg_sample, laman_graphs
 
 DT = 0.02
 
@@ -62,7 +65,10 @@ def test_batch_runs_rigid_and_flexible_graphs_with_their_own_shapes() -> None:
     # Per-graph points and starts; a redundant graph, a minimal one, one missing an edge.
     rng = np.random.default_rng(11)
     n = 7
-    graphs = [rigid_graph(n, 3, rng), list(henneberg_sample(n, 1, rng)[0])]
+    graphs: list[Sequence[Sequence[int]]] = [
+        rigid_graph(n, 3, rng),
+        list(henneberg_sample(n, 1, rng)[0]),
+    ]
     graphs.append(graphs[0][1:])
     points = rng.uniform(-1, 1, (3, n, 2))
     z0 = points + 0.25 * rng.standard_normal((3, n, 2))
