@@ -42,14 +42,13 @@ from pathlib import Path
 from typing import Any
 
 import perf_common
+import perf_distributed
 from shapeform.protocols.codec import Stamper
 from shapeform.protocols.keys import cmd_key
 from shapeform.protocols.messages import Command
 from shapeform.runtime.bus import Publisher, open_session
 from shapeform.runtime.config import BusConfig
 from shapeform.scenario import load_scenario
-
-import runtime
 
 __all__ = ["LOADS", "measure", "main"]
 
@@ -116,11 +115,11 @@ def measure(
 ) -> dict[str, Any]:
     """One run: the worst and p99 gaps over every sysid, the bridge's stalls and CPU."""
     stderr_blocked = load == "stderr-unread"
-    scenario_path = runtime.write_scenario(workdir, n, duration=seconds, mode="realtime")
+    scenario_path = perf_distributed.write_scenario(workdir, n, duration=seconds, mode="realtime")
     scenario = load_scenario(scenario_path)
     out_file, log_file = workdir / f"sink-{n}-{load}.json", workdir / f"bridge-{n}-{load}.log"
     stop, sent = threading.Event(), [0]
-    with runtime._processes() as procs, runtime._router(procs) as endpoint:
+    with perf_distributed._processes() as procs, perf_distributed._router(procs) as endpoint:
         sink = subprocess.Popen(
             [sys.executable, str(SINK), "--sysids", str(n), "--seconds", str(seconds + 60)]
             + ["--out", str(out_file)],

@@ -26,10 +26,9 @@ from typing import Any
 import numpy as np
 import perf_common
 import zenoh
+from perf_distributed import _free_endpoint, _processes, _router, write_scenario
 from shapeform.runtime.bus import open_session
 from shapeform.runtime.config import BusConfig
-
-from runtime import _free_endpoint, _processes, _router, write_scenario
 
 __all__ = ["zenoh_roundtrip", "bare_zenoh_rss_mb", "startup_s", "main"]
 

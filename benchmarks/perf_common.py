@@ -20,7 +20,7 @@ import psutil
 __all__ = ["HERE", "load1", "median", "repeat", "cpu_seconds", "rss_mb", "Timer"]
 
 HERE = Path(__file__).resolve().parent
-if str(HERE) not in sys.path:  # the sibling benchmark modules (runtime, w_eval, ...)
+if str(HERE) not in sys.path:  # the sibling benchmark modules (perf_distributed, w_eval, ...)
     sys.path.append(str(HERE))
 
 T = TypeVar("T")

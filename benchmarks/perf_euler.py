@@ -2,7 +2,7 @@
 
 The limit for lockstep: a distributed lockstep tick does the same arithmetic (the
 coordinator's weights, each agent's row of the velocity) plus the bus. Measured on
-paper E1 and on the Henneberg scenarios of ``benchmarks/runtime.py`` at n = 4, 10, 20, 50.
+paper E1 and on the Henneberg scenarios of ``benchmarks/perf_distributed.py`` at n = 4, 10, 20, 50.
 The timed call includes ``simulate_euler``'s metrics pass (one more weights evaluation
 per sample), so the pure step rate is about twice the figure.
 
@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 
 import perf_common  # noqa: F401  (sys.path for the siblings)
-from runtime import write_scenario
+from perf_distributed import write_scenario
 from shapeform.formation.simulate import simulate_euler
 from shapeform.scenario import load_scenario
 from shapeform.scenario.law import law_for

@@ -13,7 +13,7 @@ agents' States go to a handful of subscribers: the send side costs the same one 
 the router.
 
 Both floors run **in the same run** as the agents: router, coordinator, n agents
-(``benchmarks/runtime.py``), the two floors, and an observer session in this process.
+(``benchmarks/perf_distributed.py``), the two floors, and an observer session in this process.
 Between two ticks of agent 1 (after a warm-up), the CPU time of every process (user +
 system, all threads: the sum of ``/proc/<pid>/task/*/schedstat``, in ns) is sampled twice;
 the figure is CPU ms per tick of agent 1 against its floor, and of the coordinator against
@@ -45,10 +45,9 @@ from typing import Any
 import msgspec
 import perf_common
 import zenoh
+from perf_distributed import _HEADER, _processes, _router, write_scenario
 from shapeform.runtime.bus import open_session
 from shapeform.runtime.config import BusConfig
-
-from runtime import _HEADER, _processes, _router, write_scenario
 
 __all__ = ["SIZES", "measure", "main"]
 
@@ -244,7 +243,7 @@ def _start_floor(procs: list[Any], spec: dict[str, Any]) -> subprocess.Popen[byt
 def _start(
     procs: list[Any], scenario: Path, endpoint: str, n: int, logs: Path
 ) -> list[subprocess.Popen[bytes]]:
-    """The coordinator and n agents (as ``runtime._start``), each logging to ``logs/``."""
+    """The coordinator and n agents (as ``perf_distributed._start``), each logging to ``logs/``."""
     cmd = [sys.executable, "-m", "shapeform"]
     bus = ["--connect", endpoint]
     logs.mkdir(parents=True, exist_ok=True)

@@ -1,7 +1,7 @@
 """Where an agent process's memory goes: RSS, USS and its largest mappings (issue 20).
 
 Starts a realtime run at 20 Hz (router, coordinator, n agents, one process per agent,
-``benchmarks/runtime.py``), waits ``--settle`` s, and reads agent 1's process: RSS, USS
+``benchmarks/perf_distributed.py``), waits ``--settle`` s, and reads agent 1's process: RSS, USS
 (the pages only it maps) and its largest mappings by RSS, e.g. Zenoh's shared-memory pool
 (``/dev/shm/*.zenoh``), which is counted in the RSS of every process that maps it.
 ``--shared-memory on`` runs every process with Zenoh's shared memory on (a JSON5 config
@@ -24,8 +24,7 @@ from typing import Any
 
 import perf_common
 import psutil
-
-from runtime import _processes, _router, _start, write_scenario
+from perf_distributed import _processes, _router, _start, write_scenario
 
 __all__ = ["measure", "main"]
 

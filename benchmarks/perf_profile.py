@@ -1,6 +1,6 @@
 """Profile the runtime's processes with py-spy: where a tick's time goes, by function.
 
-Starts a lockstep (or realtime) run of the Henneberg scenario of ``benchmarks/runtime.py``
+Starts a lockstep (or realtime) run of the Henneberg scenario of ``benchmarks/perf_distributed.py``
 (router, coordinator, n agents), attaches ``py-spy record --gil`` (samples only the
 thread holding the GIL, so idle waits do not count) to the coordinator and to agent 1 for
 ``--seconds``, and prints, per process, the share of wall time spent running Python and
@@ -24,7 +24,7 @@ import time
 from pathlib import Path
 
 import perf_common
-from runtime import _processes, _router, _start, write_scenario
+from perf_distributed import _processes, _router, _start, write_scenario
 
 __all__ = ["summarize", "profile", "main"]
 

@@ -1,7 +1,7 @@
 """Realtime capacity at 20 Hz: the largest n with zero missed ticks, and what each process costs.
 
 For each n: a Henneberg scenario (``benchmarks/runtime.write_scenario``, rate 20 Hz,
-realtime), a router, the coordinator and n agent processes (``runtime._start``), and a
+realtime), a router, the coordinator and n agent processes (``perf_distributed._start``), and a
 client in this process that records every ``State`` and ``Gains``. A tick counts as
 *missed* when, after the first ``WARMUP_TICKS``, some agent published no State for it (it
 overran and skipped ahead) or the coordinator's Gains for it name agents whose State came
@@ -37,10 +37,9 @@ from typing import Any
 import msgspec
 import perf_common
 import zenoh
+from perf_distributed import _HEADER, _processes, _router, _start, write_scenario
 from shapeform.runtime.bus import open_session
 from shapeform.runtime.config import BusConfig
-
-from runtime import _HEADER, _processes, _router, _start, write_scenario
 
 __all__ = ["RATE_HZ", "SIZES", "WARMUP_TICKS", "run_once", "max_agents", "main"]
 

@@ -10,7 +10,7 @@ are medians over repeated runs, each with the 1-minute load average seen while i
 measured. ``--report-from FILE`` measures nothing: it rewrites the page from a saved run
 (after a change to the report's layout or wording, not to what it measures).
 
-It calls the existing benchmark modules (``w_eval``, ``runtime``, ``recorder``,
+It calls the existing benchmark modules (``w_eval``, ``perf_distributed``, ``recorder``,
 ``localizer``) and the suite's own ``perf_euler``, ``perf_bus``, ``perf_realtime``,
 ``perf_floor`` (an agent's and the coordinator's CPU per tick against the Python+Zenoh
 floor, issue 20).
@@ -32,11 +32,11 @@ from typing import Any
 
 import perf_bus
 import perf_common
+import perf_distributed
 import perf_euler
 import perf_floor
 import perf_realtime
 import perf_report
-import runtime
 import w_eval
 
 __all__ = ["Plan", "FULL", "QUICK", "run_suite", "main"]
@@ -105,7 +105,7 @@ def _lockstep(plan: Plan, tmp: Path, *, hosted: bool = False) -> dict[str, Any]:
         k = n if hosted else 1
         try:
             runs, loads = perf_common.repeat(
-                lambda n=n, t=ticks, k=k: runtime.lockstep_rate(
+                lambda n=n, t=ticks, k=k: perf_distributed.lockstep_rate(
                     tmp, n, ticks=t, agents_per_process=k
                 ),
                 plan.lockstep_repeats,
@@ -135,9 +135,9 @@ def _lockstep(plan: Plan, tmp: Path, *, hosted: bool = False) -> dict[str, Any]:
 
 def _latency(plan: Plan, tmp: Path, *, agents_per_process: int = 1) -> dict[str, Any]:
     runs, loads = perf_common.repeat(
-        lambda: runtime.realtime_latency(
+        lambda: perf_distributed.realtime_latency(
             tmp,
-            runtime.LATENCY_AGENTS,
+            perf_distributed.LATENCY_AGENTS,
             seconds=plan.latency_seconds,
             agents_per_process=agents_per_process,
         ),

@@ -32,11 +32,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 import perf_common  # noqa: E402
+from perf_distributed import LatencyRecorder, _processes, _router, _start, write_scenario  # noqa: E402
 from shapeform.runtime.bus import open_session  # noqa: E402
 from shapeform.runtime.config import BusConfig  # noqa: E402
 from shapeform.viewer import outputs  # noqa: E402
 
-from runtime import LatencyRecorder, _processes, _router, _start, write_scenario  # noqa: E402
 from tests.viewer.fgclient import FoxgloveClient  # noqa: E402
 
 AGENTS = 10

@@ -8,7 +8,7 @@
   ``t_ns``) to the receipt of that agent's Command(k) by this benchmark's subscriber;
   p50 and p99. Goal: p99 <= 5 ms.
 
-Usage: ``.venv/bin/python benchmarks/runtime.py [--ticks N] [--seconds S] [--json]``.
+Usage: ``.venv/bin/python benchmarks/perf_distributed.py [--ticks N] [--seconds S] [--json]``.
 """
 
 from __future__ import annotations
