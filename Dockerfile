@@ -51,6 +51,7 @@ COPY bridge ./bridge
 COPY recorder ./recorder
 COPY recording ./recording
 COPY viewer ./viewer
+COPY app ./app
 COPY shapeform ./shapeform
 COPY scenarios ./scenarios
 RUN pip-pinned -c constraints.txt . \

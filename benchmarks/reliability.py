@@ -205,12 +205,12 @@ def scenarios(tmp: Path) -> list[dict[str, Any]]:
 
 
 def security(tmp: Path) -> dict[str, Any]:
+    from shapeform.app.secure import prepare_secure
     from shapeform.protocols.keys import cmd_key, gains_key, state_key
     from shapeform.runtime.bus import open_session
     from shapeform.runtime.config import BusConfig
     from shapeform.runtime.errors import BusOpenError
 
-    from shapeform.secure import prepare_secure
     from tests.helpers import Child, start_router
     from tests.helpers import spawn as _spawn
     from tests.reliability.test_security import FLEET, FORGERIES, _forge, _recorder_puts

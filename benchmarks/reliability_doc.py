@@ -61,7 +61,7 @@ recomputes from the docs/RELIABILITY.json that run wrote (read back from git).
   then ignored SIGTERM for the 5 s grace period and was SIGKILLed by `up` (earlier run D; none
   in earlier run F; once in the table's run). No child was left behind and the MCAP was
   complete each time. To see where it hung, every process now writes its threads' stacks on
-  SIGUSR1, and `up` sends it before the SIGKILL (shapeform/cli.py, shapeform/launcher.py). The
+  SIGUSR1, and `up` sends it before the SIGKILL (shapeform/cli.py, app/launcher.py). The
   table's run caught it: the main thread was in `StopFlag.wait` -> `threading.Event.wait`.
   Python had run the SIGTERM handler there, between two bytecodes, while `Condition.wait`
   still held the Event's lock (threading.py, before `_release_save`). The handler's
@@ -79,9 +79,9 @@ recomputes from the docs/RELIABILITY.json that run wrote (read back from git).
   after reported it (a fresh-clone CI run of tests/reliability/test_restart.py). Now, under
   `--restart`, only a child whose restarts are used up counts as failed
   (`Launcher.failed(restart_limit=...)`, tests/app/test_launcher.py).
-* There was no supervisor and no TLS: `up --restart on-failure` (shapeform/launcher.py
+* There was no supervisor and no TLS: `up --restart on-failure` (app/launcher.py
   `restart_failed`, at most 5 restarts per child, noted in up.log and `metrics.child_restarts`) and
-  `up --tls` (shapeform/tls.py: a CA and router certificate made per run with the `openssl`
+  `up --tls` (app/tls.py: a CA and router certificate made per run with the `openssl`
   tool, no Python crypto package; the `cryptography` package was not needed) were added.
 * The fuzz figures could not be other than zero: the crashes column was the constant 0 and a
   changed decision raised before it was counted. They are now counted payload by payload

@@ -45,6 +45,7 @@ from shapeform.protocols.messages import (
 
 __all__ = [
     "PREFIX",
+    "group_name",
     "AGENT_TOPICS",
     "SERVICE_SENDERS",
     "KeyInfo",
@@ -165,6 +166,16 @@ def validate_sender(sender: str) -> str:
     raise KeyExprError(
         f"sender {sender!r} is neither 'agent-<i>' (1..{MAX_AGENTS}) nor one of {SERVICE_SENDERS}"
     )
+
+
+def group_name(ids: tuple[int, ...]) -> str:
+    """The name of a process hosting agents ``ids`` (its log, its bus user): ``agent-3``
+    (one agent: its sender), ``agents-1-3`` (a range), ``agents-1,4``."""
+    if len(ids) == 1:
+        return f"agent-{ids[0]}"
+    if list(ids) == list(range(ids[0], ids[0] + len(ids))):
+        return f"agents-{ids[0]}-{ids[-1]}"
+    return "agents-" + ",".join(map(str, ids))
 
 
 def agent_key(fleet: str, agent: int, topic: str) -> str:

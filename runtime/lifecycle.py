@@ -28,6 +28,7 @@ import zenoh
 from shapeform.runtime.bus import watch_liveliness
 
 __all__ = [
+    "DUMP_SIGNAL",
     "Clocks",
     "StopFlag",
     "sleep_until",
@@ -47,6 +48,12 @@ class Clocks:
     monotonic: Callable[[], float] = time.monotonic
     wall_ns: Callable[[], int] = time.time_ns
 
+
+#: Every shapeform process writes the Python stack of each of its threads to stderr on this
+#: signal (faulthandler, armed by ``shapeform.cli``: works while the main thread is blocked
+#: in C code) and goes on. ``up`` sends it to a child that ignored SIGTERM for the grace
+#: period, before SIGKILL.
+DUMP_SIGNAL = signal.SIGUSR1
 
 #: Longest a waiter takes to see a stop requested by a signal (:meth:`StopFlag.request`).
 SIGNAL_POLL_S = 0.05

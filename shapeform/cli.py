@@ -16,11 +16,11 @@ import argparse
 import faulthandler
 import importlib
 import os
-import signal
 import sys
 
 from shapeform.errors import ShapeformError, exit_code
 from shapeform.runtime import logs
+from shapeform.runtime.lifecycle import DUMP_SIGNAL
 
 __all__ = [
     "main",
@@ -59,12 +59,6 @@ COMMAND_MODULES: tuple[str, ...] = (
 OFF_CONTROL_PATH = frozenset({"localizer", "record", "view"})
 #: Their niceness increment (default 10; 0 keeps the launcher's priority).
 SERVICE_NICE_ENV = "SHAPEFORM_SERVICE_NICE"
-
-
-#: Every shapeform process writes the Python stack of each of its threads to stderr on this
-#: signal (faulthandler: works while the main thread is blocked in C code) and goes on.
-#: ``up`` sends it to a child that ignored SIGTERM for the grace period, before SIGKILL.
-DUMP_SIGNAL = signal.SIGUSR1
 
 
 def _dump_stacks_on_signal() -> None:

@@ -39,7 +39,8 @@ def zenoh_router(spawn: Callable[..., Child]) -> tuple[Child, str]:
 def secured(spawn: Callable[..., Child], tmp_path: Path) -> tuple[str, Path]:
     """A router with ``--secure`` auth + the runtime ACL for paper-e1: (endpoint, secrets dir)
     (tests/app/secure_bus.py logs in and counts what gets through)."""
-    from shapeform.secure import prepare_secure
+    from shapeform.app.secure import prepare_secure
+
     from tests.app.secure_bus import FLEET
 
     sec = prepare_secure(tmp_path, fleet=FLEET, n_agents=4)

@@ -14,9 +14,9 @@
   one OS process per role over Zenoh, started and stopped by PID from a ``with`` block).
   Each result's ``metrics`` is the object the command prints with ``--json``, key for key.
 
-Nothing is computed here: the runs are ``shapeform.reference`` (the mathematics is
+Nothing is computed here: the runs are ``shapeform.app.reference`` (the mathematics is
 ``shapeform.formation``'s), the plan and launcher of ``shapeform.commands.up`` and
-``shapeform.analysis``, as the CLI calls them. Bad input raises the package's error
+``shapeform.app.analysis``, as the CLI calls them. Bad input raises the package's error
 (``ScenarioError`` names the key; every error is a ``shapeform.errors.ShapeformError``);
 what the CLI prints as a warning is a ``UserWarning``; figures are matplotlib ``Figure`` objects.
 """

@@ -2,7 +2,7 @@
 
 The plan, the start order, the waiting and the results are ``shapeform.commands.up``'s
 (``plan_up``, ``started``, ``wait_up``, ``up_results``); the children are stopped by PID by
-its ``shapeform.launcher.Launcher``.
+its ``shapeform.app.launcher.Launcher``.
 """
 
 from __future__ import annotations
@@ -20,9 +20,9 @@ from shapeform.api.scenarios import ScenarioLike, ScenarioSpec, load, warn
 from shapeform.errors import ShapeformError
 
 if TYPE_CHECKING:
-    from shapeform.commands.up import UpPlan
-    from shapeform.launcher import Launcher
-    from shapeform.observer import Observer
+    from shapeform.app.launcher import Launcher
+    from shapeform.app.observer import Observer
+    from shapeform.app.plan import UpPlan
 
 __all__ = ["Fleet", "FleetError", "up"]
 
@@ -51,8 +51,8 @@ class Fleet:
     """
 
     def __init__(self, plan: UpPlan, spec: ScenarioSpec, *, echo: bool = False) -> None:
-        from shapeform.progress import Progress
-        from shapeform.terminal import TerminalWriter
+        from shapeform.app.progress import Progress
+        from shapeform.app.terminal import TerminalWriter
 
         self.plan, self.spec, self.run_dir = plan, spec, plan.run_dir
         # _Discard is a TextIOBase, not typing.TextIO: the launcher only writes and flushes
@@ -68,8 +68,8 @@ class Fleet:
         self.z: np.ndarray | None = None
 
     def __enter__(self) -> Fleet:
-        from shapeform.commands.up import started
-        from shapeform.launcher import Launcher
+        from shapeform.app.launcher import Launcher
+        from shapeform.app.up import started
 
         stack = ExitStack()
         try:
@@ -107,7 +107,7 @@ class Fleet:
     def wait(self) -> str | None:
         """Until the coordinator and agents are done (bounded by the run's timeout); why it
         stopped early, or None."""
-        from shapeform.commands.up import wait_up
+        from shapeform.app.up import wait_up
 
         if self._launcher is None or self._observer is None:
             raise FleetError("the fleet is not running: use it in a with block")
@@ -119,8 +119,8 @@ class Fleet:
     def __exit__(
         self, kind: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
     ) -> None:
-        from shapeform.commands.up import up_results
-        from shapeform.launcher import PHASE_ROUTER
+        from shapeform.app.launcher import PHASE_ROUTER
+        from shapeform.app.up import up_results
 
         if self._launcher is None or self._observer is None:
             return  # __enter__ failed: it closed what it had opened
@@ -169,25 +169,29 @@ def up(
     one session, issue 20); ``echo`` copies the children's merged log to
     stderr (it is always in ``run_dir``). The scenario is written into ``run_dir`` and every
     child loads it with the overrides as flags: the same hash as the spec's."""
-    from shapeform.cli import build_parser
-    from shapeform.commands.up import default_run_dir, override_argv, plan_up
+    from shapeform.app.plan import UpOptions, default_run_dir, plan_up
 
     spec = load(scenario, **changes)
     folder = Path(run_dir) if run_dir is not None else default_run_dir()
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / f"{spec.name}.toml"
     path.write_text(spec.text, encoding="utf-8")
-    argv = ["up", str(path), *override_argv(spec.overrides), "--run-dir", str(folder)]
-    argv += ["--grace", repr(float(grace))] + (
-        ["--timeout", repr(float(timeout))] if timeout else []
+    options = UpOptions(
+        scenario=path,
+        overrides=spec.overrides,
+        fleet=fleet,
+        run_dir=folder,
+        timeout=timeout,
+        restart=restart,
+        grace=float(grace),
+        record=None if record is None else Path(record),
+        mavlink=mavlink,
+        agents_per_process=agents_per_process,
+        arm_and_fly=arm_and_fly,
+        secure=secure,
+        tls=tls,
     )
-    for flag, value in (("--record", record), ("--fleet", fleet), ("--mavlink", mavlink)):
-        argv += [] if value is None else [flag, str(value)]
-    for flag, on in (("--secure", secure), ("--tls", tls), ("--arm-and-fly", arm_and_fly)):
-        argv += [flag] if on else []
-    argv += ["--restart", "on-failure"] if restart else []
-    argv += ["--agents-per-process", str(agents_per_process)] if agents_per_process != 1 else []
-    plan = plan_up(build_parser(only="up").parse_args(argv))
+    plan = plan_up(options)
     if plan.scenario.hash != spec.hash:  # the processes would refuse each other's messages
         raise FleetError(f"up: the written scenario has hash {plan.scenario.hash}, not {spec.hash}")
     return Fleet(plan, spec, echo=echo)

@@ -13,14 +13,14 @@ import numpy as np
 
 from shapeform.api.figures import run_figure, saved
 from shapeform.api.scenarios import ScenarioLike, ScenarioSpec, load, warn
+from shapeform.app.reference import reference_run, scan_scales, startup_warning
 from shapeform.errors import UsageError
 from shapeform.formation.simulate import Trajectory
-from shapeform.reference import reference_run, scan_scales, startup_warning
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-    from shapeform.analysis import Analysis
+    from shapeform.app.analysis import Analysis
     from shapeform.formation import FormationLaw
 
 __all__ = ["Integrator", "Simulation", "simulate", "Scan", "scan", "Recording"]
@@ -131,7 +131,7 @@ def scan(
     **changes: Any,
 ) -> Scan:
     """``shapeform scan``: ``scales`` as ``"START:STOP:STEP"`` (STOP included) or numbers."""
-    from shapeform.commands.simulate import parse_range
+    from shapeform.app.reference import parse_range
 
     spec = load(scenario, **changes)
     values = parse_range(scales) if isinstance(scales, str) else [float(s) for s in scales]
@@ -151,7 +151,7 @@ class Recording:
     """
 
     def __init__(self, path: str | Path) -> None:
-        from shapeform.analysis import AnalysisError, analyze_run, load_recording
+        from shapeform.app.analysis import AnalysisError, analyze_run, load_recording
 
         self.path = Path(path)
         if not self.path.is_file():

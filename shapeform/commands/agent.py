@@ -16,8 +16,9 @@ from shapeform.commands.common import (
 )
 from shapeform.commands.scenario_args import add_scenario_args, fail, scenario_from_args
 from shapeform.errors import ShapeformError, UsageError
+from shapeform.protocols.keys import group_name
 
-__all__ = ["register", "run", "parse_agent_ids", "group_name"]
+__all__ = ["register", "run", "parse_agent_ids"]
 
 _ITEM = re.compile(r"^\s*(\d+)\s*(?:-\s*(\d+)\s*)?$")
 
@@ -45,15 +46,6 @@ def parse_agent_ids(text: str, *, n: int, scenario: str) -> tuple[int, ...]:
                 raise UsageError(f"--id {text}: agent {i} is listed twice")
             ids.append(i)
     return tuple(ids)
-
-
-def group_name(ids: tuple[int, ...]) -> str:
-    """A process's name from the agents it hosts: ``agent-3``, ``agents-1-3``, ``agents-1,4``."""
-    if len(ids) == 1:
-        return f"agent-{ids[0]}"
-    if list(ids) == list(range(ids[0], ids[0] + len(ids))):
-        return f"agents-{ids[0]}-{ids[-1]}"
-    return "agents-" + ",".join(map(str, ids))
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:

@@ -11,10 +11,10 @@ import json
 import sys
 from pathlib import Path
 
-from shapeform.analysis import analyze_run, check_recording_path, load_recording
-from shapeform.analysis.export import check_csv_dir, write_csv
-from shapeform.flights import VEHICLE_EXIT_CODE
-from shapeform.report import format_metrics
+from shapeform.app.analysis import analyze_run, check_recording_path, load_recording
+from shapeform.app.analysis.export import check_csv_dir, write_csv
+from shapeform.app.flights import VEHICLE_EXIT_CODE
+from shapeform.app.report import format_metrics
 
 __all__ = ["register", "run"]
 
@@ -55,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
     path that cannot be written) raises a ShapeformError, exit 2 in the CLI."""
     check_recording_path(args.run)
     if args.plot is not None:  # checked before any work, so nothing is written half-way
-        from shapeform.analysis.plots import check_figure_path  # matplotlib only when asked for
+        from shapeform.app.analysis.plots import check_figure_path  # matplotlib only when asked for
 
         check_figure_path(args.plot)
     if args.csv is not None:
@@ -67,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"analyze: {notice}; {done}", file=sys.stderr)
     analysis = analyze_run(recording)
     if args.plot is not None:
-        from shapeform.analysis.plots import plot_run
+        from shapeform.app.analysis.plots import plot_run
 
         print(f"analyze: figure {plot_run(analysis, args.plot)}", file=sys.stderr)
     if args.csv is not None:

@@ -3,8 +3,7 @@
 The defaults come from the scenario's ``[mavlink]`` table; ``--mavlink URL`` beats its
 ``url`` and ``endpoints``. ``--check`` validates the arguments, the scenario, the bridge
 configuration and the bus options, prints ``ok: bridge <scenario> <hash>`` and exits 0
-without opening a link or a session. ``bridge_specs`` is the launcher's child spec
-(``shapeform up --mavlink URL``, or a scenario whose ``[vehicle] model`` is "mavlink").
+without opening a link or a session. ``up``'s bridge child is ``app.plan.bridge_specs``.
 """
 
 from __future__ import annotations
@@ -13,17 +12,13 @@ import argparse
 import sys
 from pathlib import Path
 
-from shapeform.agent.mavlink_vehicle import LOCKSTEP_REFUSAL
-from shapeform.bridge.errors import BridgeConfigError
-from shapeform.bridge.process import READY_LINE, BridgeProcessConfig, bridge_config_for, main
+from shapeform.bridge.process import BridgeProcessConfig, bridge_config_for, main
 from shapeform.commands.check import add_check_arg, run_check
 from shapeform.commands.common import add_bus_args, bus_config_from_args, fleet_from_args
 from shapeform.commands.scenario_args import add_scenario_args, scenario_from_args
 from shapeform.errors import ShapeformError
-from shapeform.launcher import PHASE_SERVICE, ChildSpec
-from shapeform.scenario import Scenario
 
-__all__ = ["register", "run", "config_from_args", "bridge_specs", "LOCKSTEP_REFUSAL"]
+__all__ = ["register", "run", "config_from_args"]
 
 _ABOUT = (
     "Subscribe to agent/*/cmd; stream each agent's newest command to its autopilot as "
@@ -99,41 +94,3 @@ def run(args: argparse.Namespace) -> int:
     except (ShapeformError, OSError) as exc:
         print(f"shapeform: error: bridge: {exc}", file=sys.stderr, flush=True)
         return 1
-
-
-def bridge_specs(
-    scenario: Scenario,
-    scenario_args: tuple[str, ...],
-    *,
-    url: str | None,
-    mode: str,
-    bus_args: tuple[str, ...],
-    env: dict[str, str],
-    tlog: Path | None,
-    arm_and_fly: bool = False,
-) -> list[ChildSpec]:
-    """The bridge child of ``shapeform up``: none unless ``--mavlink`` or mavlink vehicles.
-
-    Raises BridgeConfigError for mavlink vehicles in lockstep or a fleet without a link
-    (checked here, before any process starts).
-    """
-    mavlink_vehicles = scenario.vehicle.model == "mavlink"
-    if url is None and not mavlink_vehicles:
-        return []
-    if mavlink_vehicles and mode == "lockstep":
-        raise BridgeConfigError(LOCKSTEP_REFUSAL)
-    bridge_config_for(scenario, url=url)  # the same errors the child would print
-    args = ["bridge", *scenario_args, *bus_args]
-    args += ["--mavlink", url] if url is not None else []
-    args += ["--tlog", str(tlog)] if tlog is not None else []
-    args += ["--arm-and-fly"] if arm_and_fly else []
-    return [
-        ChildSpec(
-            "bridge",
-            tuple(args),
-            phase=PHASE_SERVICE,
-            env=env,
-            ready=f"^{READY_LINE}",
-            user="bridge",
-        )
-    ]

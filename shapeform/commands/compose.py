@@ -3,7 +3,7 @@
 ``shapeform compose S > docker-compose.yml`` (the base file), ``--secure`` for the override
 that adds auth + ACL, ``--router-config [--secure]`` for the router's JSON5 file,
 ``--secrets DIR`` to write fresh passwords as compose secret files. n agents need no hand
-editing. See ``shapeform.compose`` for what each file holds.
+editing. See ``shapeform.app.compose`` for what each file holds.
 """
 
 from __future__ import annotations
@@ -13,8 +13,7 @@ import json
 import os
 import sys
 
-from shapeform.commands.scenario_args import fail
-from shapeform.compose import (
+from shapeform.app.compose import (
     DEFAULT_MAVLINK_URL,
     ComposeOptions,
     compose_file,
@@ -26,6 +25,7 @@ from shapeform.compose import (
     write_secrets,
     zenoh_image,
 )
+from shapeform.commands.scenario_args import fail
 from shapeform.protocols.errors import ProtocolError
 from shapeform.protocols.vocabulary import COORDINATIONS
 from shapeform.runtime.errors import BusError

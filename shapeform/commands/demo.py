@@ -1,28 +1,24 @@
 """`shapeform demo`: the main job on the bundled default scenario (paper E1), end to end.
 
-1. ``up`` with recording: router, coordinator and one process per agent over Zenoh, every
-   bus sample into ``runs/<timestamp>/run.mcap`` (progress on stderr).
-2. ``analyze`` of that recording: the metrics again from the file, a figure and CSV.
-3. The in-process reference with the optimal constant scale, for the paper's comparison.
+The work is :func:`app.demo.run_demo` (run and record over Zenoh, analyse the recording,
+plot, and the constant-scale reference); this command prints what it made.
 """
 
 from __future__ import annotations
 
 import argparse
-import time
+import sys
 from pathlib import Path
 
-from shapeform.analysis import analyze_run, load_recording
+from shapeform.app.demo import DEFAULT_SCENARIO, run_demo
+from shapeform.app.plan import default_run_dir
+from shapeform.app.report import format_metrics
+from shapeform.commands.scenario_args import fail
+from shapeform.errors import ShapeformError
 from shapeform.protocols.vocabulary import TICK_MODES
-from shapeform.reference import reference_run
-from shapeform.report import format_metrics
-from shapeform.scenario import load_scenario, resolve_scenario
+from shapeform.scenario import load_scenario
 
 __all__ = ["register", "run", "DEFAULT_SCENARIO"]
-
-#: The bundled default scenario (by name: ``shapeform.scenario.resolve_scenario``): the
-#: paper's Table 1 set-up.
-DEFAULT_SCENARIO = "paper-e1"
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -55,54 +51,28 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.set_defaults(func=run)
 
 
-def _up(
-    scenario: str, run_dir: Path, mode: str, duration: float | None, foxglove: str | None
-) -> int:
-    from shapeform.cli import build_parser  # the CLI imports this module: import at call time
-
-    argv = [
-        "up",
-        str(scenario),
-        "--mode",
-        mode,
-        "--record",
-        str(run_dir / "run.mcap"),
-        "--run-dir",
-        str(run_dir),
-    ]
-    if duration is not None:
-        argv += ["--duration", repr(duration)]
-    if foxglove is not None:
-        argv += ["--foxglove", foxglove]
-    up_args = build_parser().parse_args(argv)
-    return int(up_args.func(up_args))
-
-
 def run(args: argparse.Namespace) -> int:
-    run_dir = args.run_dir or Path("runs") / time.strftime("%Y%m%d-%H%M%S")
+    run_dir = args.run_dir or default_run_dir()
     overrides = {} if args.duration is None else {"duration": args.duration}
     scenario = load_scenario(args.scenario, overrides=overrides)
     print(
         f"demo: {scenario.name}, {scenario.n} agent processes over Zenoh ({args.mode}), "
         f"recording to {run_dir}/run.mcap"
     )
-    code = _up(
-        str(resolve_scenario(args.scenario)), run_dir, args.mode, args.duration, args.foxglove
-    )
-    if code != 0:
-        return code
-    analysis = analyze_run(load_recording(run_dir / "run.mcap"))
-    constant = reference_run(
-        load_scenario(args.scenario, overrides={**overrides, "scale": "optimal-constant"})
-    )[2]
-    from shapeform.analysis.export import write_csv
-    from shapeform.analysis.plots import plot_run
-
-    figure = plot_run(analysis, run_dir / "run.png")
-    csv = write_csv(analysis, run_dir / "csv")
-    m = analysis.metrics
+    try:
+        result = run_demo(args.scenario, run_dir=run_dir, mode=args.mode, duration=args.duration,
+                          foxglove=args.foxglove, terminal=sys.stderr)  # fmt: skip
+    except ShapeformError as exc:
+        return fail(str(exc), exc=exc)
+    if result.analysis is None or result.constant is None:
+        problem = result.outcome.problem or "; ".join(result.outcome.vehicle_problems)
+        print(f"shapeform demo: {problem} (logs in {run_dir})", file=sys.stderr)
+        return result.exit_code
+    m, constant = result.analysis.metrics, result.constant
+    up = result.outcome.metrics
+    print(format_metrics(up, title=f"up {scenario.name} ({up['mode']})"))
     print()
-    print(format_metrics(m, title=f"analyze {run_dir / 'run.mcap'} (from the recording)"))
+    print(format_metrics(m, title=f"analyze {result.recording} (from the recording)"))
     print()
     print(
         f"optimal constant scale s_c* = {constant['optimal_constant_scale']:.4g} "
@@ -114,8 +84,8 @@ def run(args: argparse.Namespace) -> int:
         f"route {m['total_route']:.3f} m"
     )
     print()
-    print(f"recording {run_dir / 'run.mcap'}")
-    print(f"figure    {figure}")
-    print(f"csv       {', '.join(str(p) for p in csv)}")
+    print(f"recording {result.recording}")
+    print(f"figure    {result.figure}")
+    print(f"csv       {', '.join(str(p) for p in result.csv)}")
     print(f"logs      {run_dir}")
     return 0

@@ -92,7 +92,7 @@ def _check_args(args: argparse.Namespace) -> None:
 
 def _run_view(args: argparse.Namespace) -> int:
     """``--foxglove``: the recording as the live view (``viewer.replay``), no bus session."""
-    from shapeform.analysis.recording import scenario_of
+    from shapeform.app.analysis.recording import scenario_of
     from shapeform.recording.reader import read_run, recorded_fleet
     from shapeform.viewer.replay import ViewReplayConfig
     from shapeform.viewer.replay import main as view_main

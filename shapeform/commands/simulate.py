@@ -4,21 +4,22 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from typing import Any
 
+from shapeform.app.reference import (
+    INTEGRATORS,
+    parse_range,
+    reference_run,
+    scan_scales,
+    startup_warning,
+)
+from shapeform.app.report import format_metrics
 from shapeform.commands.scenario_args import add_scenario_args, scenario_from_args
 from shapeform.errors import UsageError
-from shapeform.reference import INTEGRATORS, reference_run, scan_scales, startup_warning
-from shapeform.report import format_metrics
 from shapeform.scenario import Scenario, ScenarioError
-from shapeform.scenario.limits import MAX_SCALE
 
-__all__ = ["register", "run_simulate", "run_scan", "parse_range", "MAX_SCAN_VALUES"]
-
-#: Scales one ``scan`` may ask for: each is a full simulation.
-MAX_SCAN_VALUES = 1000
+__all__ = ["register", "run_simulate", "run_scan"]
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -54,29 +55,6 @@ def run_simulate(args: argparse.Namespace) -> int:
     else:
         print(format_metrics(metrics, title=f"simulate {scenario.name} ({args.integrator})"))
     return 0
-
-
-def parse_range(text: str) -> list[float]:
-    """``START:STOP:STEP`` → the values, STOP included (to within STEP/1000); at most
-    :data:`MAX_SCAN_VALUES` of them. Raises UsageError naming ``--scales``."""
-    try:
-        start, stop, step = (float(x) for x in text.split(":"))
-    except ValueError:
-        raise UsageError(f"--scales: expected START:STOP:STEP, found {text!r}") from None
-    if not all(math.isfinite(x) for x in (start, stop, step)):
-        raise UsageError(f"--scales: START, STOP and STEP must be finite numbers, found {text!r}")
-    if step <= 0 or start <= 0 or stop < start:
-        raise UsageError(f"--scales: need 0 < START <= STOP and STEP > 0, found {text!r}")
-    if stop > MAX_SCALE:
-        raise UsageError(f"--scales: STOP must be at most {MAX_SCALE:g}, found {text!r}")
-    span = (stop - start) / step + 1e-3  # inf when STEP underflows the ratio
-    if not span < MAX_SCAN_VALUES:
-        raise UsageError(
-            f"--scales: {text!r} asks for {span + 1:.3g} scales (one simulation each), more "
-            f"than the limit of {MAX_SCAN_VALUES}"
-        )
-    count = math.floor(span) + 1
-    return [round(start + k * step, 12) for k in range(count)]
 
 
 def run_scan(args: argparse.Namespace) -> int:

@@ -17,7 +17,7 @@ from shapeform.viewer.endpoint import DEFAULT_HOST, DEFAULT_PORT, DEFAULT_RATE_H
 
 __all__ = ["register", "run", "add_foxglove_arg", "READER_USER"]
 
-#: The bus user of the view in a secured fleet: a read-only reader (``shapeform.secure``).
+#: The bus user of the view in a secured fleet: a read-only reader (``shapeform.app.secure``).
 READER_USER = "launcher"
 
 

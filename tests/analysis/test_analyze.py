@@ -9,13 +9,13 @@ import json
 import math
 
 import pytest
+from shapeform.app.analysis import AnalysisError, analyze_run, load_recording
 from shapeform.formation.metrics import run_metrics
 from shapeform.formation.simulate import trajectory_from_samples
 from shapeform.recording import RunWriter
 from shapeform.scenario.law import law_for
 
 from shapeform import cli
-from shapeform.analysis import AnalysisError, analyze_run, load_recording
 from tests.analysis.synthetic import ESTIMATE_OFFSET, euler_reference, write_synthetic
 from tests.helpers import REPO
 

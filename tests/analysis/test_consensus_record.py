@@ -9,12 +9,12 @@ import csv
 import json
 
 import numpy as np
+from shapeform.app.analysis import analyze_run, load_recording
+from shapeform.app.analysis.plots import figure_of
+from shapeform.app.reference import consensus_run
 from shapeform.scenario import load_scenario
 
 from shapeform import cli
-from shapeform.analysis import analyze_run, load_recording
-from shapeform.analysis.plots import figure_of
-from shapeform.reference import consensus_run
 from tests.app.test_consensus_up import STRIP
 from tests.helpers import shapeform_cmd
 

@@ -49,9 +49,8 @@ def test_the_figure_draws_the_recorded_run(tmp_path, scenario):
     the recorded positions, the initial and final formations edge by edge, axis ranges that
     hold the data, the scale and the cost from the analysis, the target panels."""
     import matplotlib.pyplot as plt
-
-    from shapeform.analysis import analyze_run, load_recording
-    from shapeform.analysis.plots import figure_of
+    from shapeform.app.analysis import analyze_run, load_recording
+    from shapeform.app.analysis.plots import figure_of
 
     sc, traj = euler_reference(REPO / "scenarios" / f"{scenario}.toml", {"duration": 1.0})
     analysis = analyze_run(load_recording(write_synthetic(tmp_path / "r.mcap", sc, traj).path))

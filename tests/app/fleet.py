@@ -12,12 +12,12 @@ from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 
+from shapeform.app.observer import Observer
 from shapeform.runtime.bus import open_session
 from shapeform.runtime.config import BusConfig
 from shapeform.scenario import Scenario, load_scenario
 
 from shapeform.commands.scenario_args import add_scenario_args, overrides_from_args
-from shapeform.observer import Observer
 from tests.helpers import REPO, Child, shapeform_cmd, wait_until
 
 __all__ = ["SCENARIOS", "Fleet", "probe", "overrides_of"]

@@ -9,10 +9,10 @@ from collections.abc import Callable
 from pathlib import Path
 
 import zenoh
+from shapeform.app.secure import LAUNCHER_USER
 from shapeform.runtime.bus import open_session
 from shapeform.runtime.config import BusConfig
 
-from shapeform.secure import LAUNCHER_USER
 from tests.helpers import wait_until
 
 __all__ = ["FLEET", "login", "puts_delivered"]

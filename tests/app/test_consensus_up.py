@@ -12,10 +12,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from shapeform.app.reference import consensus_run
 from shapeform.formation.metrics import shape_error
 from shapeform.scenario import load_scenario
 
-from shapeform.reference import consensus_run
 from tests.app.fleet import SCENARIOS, Fleet, probe
 from tests.app.test_faults import _holding, _running_after, _wait_tick
 from tests.app.test_up_lockstep import run_up

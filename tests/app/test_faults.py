@@ -7,6 +7,7 @@ from collections.abc import Callable
 
 import numpy as np
 import pytest
+from shapeform.app.observer import Observer
 from shapeform.formation.metrics import shape_error
 from shapeform.formation.simulate import simulate_euler
 from shapeform.protocols.codec import Inbox
@@ -15,7 +16,6 @@ from shapeform.protocols.messages import Command
 from shapeform.runtime.bus import Received, Receiver
 from shapeform.scenario.law import law_for
 
-from shapeform.observer import Observer
 from tests.app.fleet import SCENARIOS, Fleet, probe
 from tests.helpers import Child, wait_until
 

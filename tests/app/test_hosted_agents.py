@@ -13,6 +13,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from shapeform.app.plan import agent_groups, fleet_specs, plan_up
+from shapeform.app.reference import consensus_run, reference_run
 from shapeform.formation.simulate import simulate_euler
 from shapeform.runtime.bus import alive_senders, open_session
 from shapeform.runtime.config import BusConfig
@@ -20,9 +22,8 @@ from shapeform.scenario import load_scenario
 from shapeform.scenario.law import law_for
 
 from shapeform.commands.agent import group_name, parse_agent_ids
-from shapeform.commands.up import agent_groups, fleet_specs, plan_up
+from shapeform.commands.up import options_from_args
 from shapeform.errors import UsageError
-from shapeform.reference import consensus_run, reference_run
 from tests.app.fleet import SCENARIOS, Fleet, probe
 from tests.app.test_faults import _holding, _wait_tick
 from tests.app.test_launcher import up_args
@@ -83,9 +84,17 @@ def test_fleet_specs_grouped() -> None:
 
 def test_up_refuses_secure_with_grouped_agents_and_a_bad_k(tmp_path: Path) -> None:
     with pytest.raises(UsageError, match="--agents-per-process > 1 cannot be combined"):
-        plan_up(up_args("--secure", "--agents-per-process", "2", "--run-dir", str(tmp_path)))
+        plan_up(
+            options_from_args(
+                up_args("--secure", "--agents-per-process", "2", "--run-dir", str(tmp_path))
+            )
+        )
     with pytest.raises(UsageError, match="--agents-per-process must be an integer >= 1"):
-        plan_up(up_args("--agents-per-process", "0", "--run-dir", str(tmp_path / "x")))
+        plan_up(
+            options_from_args(
+                up_args("--agents-per-process", "0", "--run-dir", str(tmp_path / "x"))
+            )
+        )
     assert not (tmp_path / "x").exists()  # refused before the run directory was made
 
 

@@ -11,12 +11,13 @@ from pathlib import Path
 
 import psutil
 import pytest
+from shapeform.app.launcher import PHASE_FLEET, PHASE_ROUTER, ChildSpec, Launcher, LaunchError
+from shapeform.app.plan import fleet_specs, override_argv
+from shapeform.app.secure import LAUNCHER_USER, prepare_secure, runtime_acl
 from shapeform.scenario import load_scenario
 
 from shapeform.commands.scenario_args import overrides_from_args
-from shapeform.commands.up import fleet_specs, register, scenario_argv
-from shapeform.launcher import PHASE_FLEET, PHASE_ROUTER, ChildSpec, Launcher, LaunchError
-from shapeform.secure import LAUNCHER_USER, prepare_secure, runtime_acl
+from shapeform.commands.up import options_from_args, register
 from tests.app.fleet import SCENARIOS, overrides_of
 from tests.helpers import Child, free_port, shapeform_cmd, wait_until
 
@@ -32,7 +33,8 @@ def up_args(*argv: str) -> argparse.Namespace:
 def test_children_get_the_same_scenario_hash_as_the_launcher() -> None:
     args = up_args("--duration", "4", "--scale", "final=0.3", "--mode", "realtime", "--gain", "0.5")
     mine = load_scenario(E1, overrides=overrides_from_args(args))
-    passed = scenario_argv(args)
+    options = options_from_args(args)
+    passed = (str(options.scenario), *override_argv(options.overrides))
     theirs = load_scenario(passed[0], overrides=overrides_of(passed[1:]))
     assert theirs.hash == mine.hash
 

@@ -100,7 +100,7 @@ def test_a_mission_with_the_safety_filter_equals_euler(
     assert metrics["mission"]["waypoints_reached"] == 1  # the first corner at ~13.9 s
     assert metrics["mission"]["centroid_speed_error_max"] < 1e-9
     assert metrics["safety_active_fraction"] == pytest.approx(float(ref.safety_active.mean()))
-    from shapeform.analysis import analyze_run, load_recording
+    from shapeform.app.analysis import analyze_run, load_recording
 
     recorded = analyze_run(load_recording(record)).metrics
     assert recorded["mission"] == metrics["mission"]  # analyze reads the same from the file

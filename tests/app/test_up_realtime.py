@@ -6,9 +6,9 @@ from collections.abc import Callable
 from pathlib import Path
 
 import pytest
+from shapeform.app.reference import reference_run
 from shapeform.scenario import load_scenario
 
-from shapeform.reference import reference_run
 from tests.app.fleet import SCENARIOS
 from tests.app.test_up_lockstep import run_up
 from tests.helpers import Child

@@ -20,10 +20,10 @@ from typing import Any
 
 import numpy as np
 import pytest
+from shapeform.app.reference import reference_run
 from shapeform.bridge.geodetic import GeoPoint, ned_to_geodetic
 from shapeform.scenario import Scenario, load_scenario
 
-from shapeform.reference import reference_run
 from tests.helpers import PYTHON, REPO, Child, shapeform_cmd
 
 E1 = REPO / "scenarios" / "paper-e1.toml"

@@ -22,10 +22,10 @@ from typing import Any
 
 import numpy as np
 import pytest
+from shapeform.app.flights import VEHICLE_EXIT_CODE
 from shapeform.bridge.geodetic import GeoPoint, ned_to_geodetic
 from shapeform.scenario import load_scenario
 
-from shapeform.flights import VEHICLE_EXIT_CODE
 from shapeform.testing.fake_autopilot import FakeAutopilot
 from tests.helpers import REPO, Child, shapeform_cmd, wait_until
 

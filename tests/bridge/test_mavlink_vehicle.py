@@ -13,6 +13,7 @@ import pytest
 from shapeform.agent.errors import AgentConfigError, VehicleError
 from shapeform.agent.mavlink_vehicle import LOCKSTEP_REFUSAL, MavlinkVehicle, check_tick_mode
 from shapeform.agent.process import AgentConfig
+from shapeform.app.plan import bridge_specs
 from shapeform.bridge.errors import BridgeConfigError
 from shapeform.bridge.process import bridge_config_for
 from shapeform.protocols.codec import Stamper
@@ -23,7 +24,6 @@ from shapeform.runtime.lifecycle import StopFlag
 from shapeform.scenario import load_scenario
 
 from shapeform.cli import main as cli_main
-from shapeform.commands.bridge import bridge_specs
 from tests.helpers import REPO
 
 E1 = REPO / "scenarios" / "paper-e1.toml"
@@ -137,17 +137,11 @@ def test_lockstep_with_mavlink_vehicles_is_refused(
 
 def test_bridge_child_of_up(tmp_path: Path) -> None:
     kinematic = load_scenario(E1)
-    assert (
-        bridge_specs(
-            kinematic, (str(E1),), url=None, mode="lockstep", bus_args=(), env={}, tlog=None
-        )
-        == []
-    )
+    assert bridge_specs(kinematic, (str(E1),), url=None, bus_args=(), env={}, tlog=None) == []
     [spec] = bridge_specs(
         kinematic,
         (str(E1),),
         url="udpout:127.0.0.1:9",
-        mode="lockstep",
         bus_args=("--connect", "tcp/127.0.0.1:1"),
         env={},
         tlog=tmp_path / "b.tlog",
@@ -163,14 +157,12 @@ def test_bridge_child_of_up(tmp_path: Path) -> None:
         str(tmp_path / "b.tlog"),
     )
     assert spec.ready == "^bridge ready" and spec.user == "bridge" and not spec.finishes
-    mavlink = load_scenario(_mavlink_scenario(tmp_path))
-    [spec] = bridge_specs(
-        mavlink, ("x.toml",), url=None, mode="realtime", bus_args=(), env={}, tlog=None
-    )
+    mavlink = load_scenario(_mavlink_scenario(tmp_path), overrides={"mode": "realtime"})
+    [spec] = bridge_specs(mavlink, ("x.toml",), url=None, bus_args=(), env={}, tlog=None)
     assert "--mavlink" not in spec.args  # the scenario's url
     no_url = replace(mavlink, mavlink=replace(mavlink.mavlink, url=None))
     with pytest.raises(BridgeConfigError, match="no MAVLink link"):
-        bridge_specs(no_url, ("x",), url=None, mode="realtime", bus_args=(), env={}, tlog=None)
+        bridge_specs(no_url, ("x",), url=None, bus_args=(), env={}, tlog=None)
 
 
 def test_scenario_table_and_flag_reach_the_bridge_config(tmp_path: Path) -> None:

@@ -27,8 +27,9 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from shapeform.app.compose import ROUTER_HOST, ROUTER_PORT, ROUTER_SECRET
+
 from shapeform.cli import main as cli_main
-from shapeform.compose import ROUTER_HOST, ROUTER_PORT, ROUTER_SECRET
 from tests.helpers import PYTHON, REPO, Child
 
 __all__ = [

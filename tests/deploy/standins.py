@@ -37,8 +37,9 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
+from shapeform.app.compose import zenoh_image
+
 from shapeform import __version__
-from shapeform.compose import zenoh_image
 from tests.deploy.engine import DOCKER, Engine, EngineError
 from tests.helpers import PYTHON, REPO
 

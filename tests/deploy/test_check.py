@@ -16,9 +16,9 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from shapeform.app.compose import write_secrets
 
 from shapeform.cli import main as cli_main
-from shapeform.compose import write_secrets
 from tests.deploy.compose_env import (
     LocalStack,
     generated_json,

@@ -7,8 +7,8 @@ import json
 from pathlib import Path
 
 import pytest
+from shapeform.app.compose import to_yaml
 
-from shapeform.compose import to_yaml
 from tests.deploy.compose_env import (
     compose_config,
     escape,

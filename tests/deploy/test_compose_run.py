@@ -22,6 +22,9 @@ from typing import Any
 
 import numpy as np
 import pytest
+from shapeform.app.compose import write_secrets
+from shapeform.app.observer import Observer
+from shapeform.app.reference import reference_run
 from shapeform.protocols import keys
 from shapeform.recording.reader import read_run
 from shapeform.runtime.bus import open_session
@@ -29,9 +32,6 @@ from shapeform.runtime.config import BusConfig
 from shapeform.scenario import Scenario, load_scenario
 from shapeform.scenario.law import law_for
 
-from shapeform.compose import write_secrets
-from shapeform.observer import Observer
-from shapeform.reference import reference_run
 from tests.deploy.compose_env import (
     LocalStack,
     generated_json,

@@ -29,8 +29,8 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from shapeform.app.compose import write_secrets
 
-from shapeform.compose import write_secrets
 from tests.deploy import engine_compose as ec
 from tests.deploy.compose_env import generated_text
 from tests.deploy.engine import Compose, Engine, EngineError, EventStream, engine_unavailable

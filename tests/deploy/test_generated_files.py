@@ -11,11 +11,11 @@ from pathlib import Path
 
 import pytest
 import zenoh
+from shapeform.app.compose import _scalar, write_secrets
 from shapeform.runtime.config import BusConfig
 from shapeform.runtime.security import read_credentials, read_password, usernames
 
 from shapeform.cli import main as cli_main
-from shapeform.compose import _scalar, write_secrets
 from tests.deploy.compose_env import generated_json, generated_text
 from tests.helpers import REPO
 
@@ -358,7 +358,7 @@ def test_pip_install_dot_gets_every_subpackage() -> None:
         for init in (REPO / folder).rglob("__init__.py"):
             rel = init.parent.relative_to(REPO / folder).parts
             found.add(".".join((name_of[folder], *rel)))
-    assert {"shapeform.analysis", "shapeform.testing", "shapeform.agent"} <= found
+    assert {"shapeform.app.analysis", "shapeform.testing", "shapeform.agent"} <= found
     assert found <= listed, (
         f"not in pyproject's packages, so not installed: {sorted(found - listed)}"
     )

@@ -7,11 +7,11 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
+from shapeform.app.compose import write_secrets
 from shapeform.runtime.bus import declare_liveliness, open_session
 from shapeform.runtime.config import BusConfig
 
 from shapeform.cli import main as cli_main
-from shapeform.compose import write_secrets
 from tests.helpers import REPO, Child, free_port, shapeform_cmd, start_router
 
 pytestmark = pytest.mark.slow

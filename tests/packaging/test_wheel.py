@@ -25,6 +25,7 @@ from tests.helpers import REPO
 pytestmark = pytest.mark.slow
 PACKAGES = (
     "agent",
+    "app",
     "bridge",
     "coordinator",
     "formation",

@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from shapeform.app.observer import Observer
 from shapeform.formation.metrics import shape_error
 from shapeform.protocols.codec import Inbox
 from shapeform.protocols.keys import all_agents_wildcard
@@ -33,7 +34,6 @@ from shapeform.runtime.bus import Received, Receiver, open_session
 from shapeform.runtime.config import BusConfig
 from shapeform.scenario import Scenario, load_scenario
 
-from shapeform.observer import Observer
 from tests.app.fleet import overrides_of
 from tests.helpers import Child, free_port, shapeform_cmd, spawn, wait_until
 

@@ -163,7 +163,7 @@ def up_sigterm_trial(
         "killed_after_grace": len(hung),
         "mcap_complete": not rf.truncated,
         "messages": rf.message_count,
-        # the stacks a hung child dumped before its SIGKILL (shapeform.cli.DUMP_SIGNAL)
+        # the stacks a hung child dumped before its SIGKILL (runtime.lifecycle.DUMP_SIGNAL)
         "hung": {name: _tail(run_dir / "logs" / f"{name}.log", 60) for name in hung},
     }
 
@@ -190,7 +190,7 @@ def bridge_trials(
     return out
 
 
-RESTART_LIMIT = 5  # shapeform.launcher.Launcher.restart_failed's default
+RESTART_LIMIT = 5  # shapeform.app.launcher.Launcher.restart_failed's default
 
 
 def bridge_run(

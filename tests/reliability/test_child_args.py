@@ -7,8 +7,8 @@ from __future__ import annotations
 import subprocess
 
 import pytest
+from shapeform.app.plan import OVERRIDE_FLAGS as _OVERRIDE_FLAGS
 
-from shapeform.commands.up import _OVERRIDE_FLAGS
 from tests.helpers import REPO, shapeform_cmd
 
 E4 = REPO / "scenarios" / "paper-e4.toml"

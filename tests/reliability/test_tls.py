@@ -1,4 +1,4 @@
-"""``up --tls``: certificates made at test time (shapeform.tls, the openssl tool); a client
+"""``up --tls``: certificates made at test time (shapeform.app.tls, the openssl tool); a client
 without the run's CA, or with another CA, cannot connect; the run itself works over TLS,
 and the private key appears in no log, no output and not in the MCAP."""
 
@@ -10,11 +10,11 @@ from collections.abc import Callable
 from pathlib import Path
 
 import pytest
+from shapeform.app.tls import prepare_tls
 from shapeform.runtime.bus import open_session
 from shapeform.runtime.config import BusConfig
 from shapeform.runtime.errors import BusOpenError
 
-from shapeform.tls import prepare_tls
 from tests.app.fleet import SCENARIOS
 from tests.helpers import Child, free_port, shapeform_cmd
 

@@ -84,7 +84,7 @@ def test_consensus_refuses_what_needs_every_agent(table: str, needle: str) -> No
 def test_every_scale_mode_runs_in_consensus(scale: str) -> None:
     """Each mode: the consensus run ends within 1% of the coordinator's Euler run (final
     scale), J within 5%; consensus_law takes the coordinator's s_c* and Pi."""
-    from shapeform.reference import reference_run
+    from shapeform.app.reference import reference_run
 
     body = f"scale = {scale}\n" + ("duration = 20\n" if "final" in scale else "duration = 2\n")
     base = BASE.replace("duration = 2\n", "")

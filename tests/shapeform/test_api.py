@@ -13,11 +13,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from matplotlib.figure import Figure
+from shapeform.app.analysis import AnalysisError
 from shapeform.scenario import ScenarioError, bundled_scenarios, load_scenario
 
 import shapeform as sf
 from shapeform import cli
-from shapeform.analysis import AnalysisError
 from shapeform.api.scenarios import to_toml
 from shapeform.errors import ShapeformError
 from tests.analysis.synthetic import euler_reference, write_synthetic

@@ -176,7 +176,7 @@ def test_csv_into_a_file_is_refused_before_any_work(tmp_path, capsys, recording)
 
 
 def test_a_failed_figure_write_leaves_nothing_behind(tmp_path, monkeypatch, recording):
-    from shapeform.analysis import AnalysisError, analyze_run, load_recording, plots
+    from shapeform.app.analysis import AnalysisError, analyze_run, load_recording, plots
 
     analysis = analyze_run(load_recording(recording))
 

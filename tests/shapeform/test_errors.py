@@ -20,7 +20,7 @@ from shapeform import cli
 from shapeform.errors import ShapeformError
 
 ROOT = Path(__file__).resolve().parents[2]
-PACKAGE_DIRS = ("agent", "bridge", "coordinator", "formation", "localizer", "protocols",
+PACKAGE_DIRS = ("agent", "app", "bridge", "coordinator", "formation", "localizer", "protocols",
                 "recorder", "recording", "runtime", "scenario", "shapeform", "viewer")  # fmt: skip
 #: The one base of each package (module, class).
 BASES = {
@@ -35,7 +35,7 @@ BASES = {
     "shapeform.bridge.errors": "BridgeError",
     "shapeform.recorder.errors": "RecorderError",
     "shapeform.recording.errors": "RecordingError",
-    "shapeform.analysis.errors": "AnalysisError",
+    "shapeform.app.analysis.errors": "AnalysisError",
 }
 #: Bare built-in raises still in the tree, with the reason each is not an input error.
 ALLOWED_BARE_RAISES = {
@@ -43,7 +43,7 @@ ALLOWED_BARE_RAISES = {
     # hand-built ones for the ids the dialect lacks do the same, as pymavlink's callers expect.
     "bridge/mavlink_extra.py",
     # owned by the compose helper (issue 14 brief); reported to the lead.
-    "shapeform/compose.py",
+    "app/compose.py",
 }
 
 
@@ -153,7 +153,7 @@ def test_the_named_input_errors_are_shapeform_value_errors():
     [("shapeform.formation.errors", "FormationError", 2),
      ("shapeform.recording.errors", "CorruptRecordingError", 2),
      ("shapeform.errors", "UsageError", 2), ("shapeform.runtime.errors", "BusConfigError", 2),
-     ("shapeform.bridge.errors", "BridgeError", 1), ("shapeform.launcher", "LaunchError", 1),
+     ("shapeform.bridge.errors", "BridgeError", 1), ("shapeform.app.launcher", "LaunchError", 1),
      ("shapeform.runtime.errors", "BusOpenError", 1)],
 )  # fmt: skip
 def test_the_cli_turns_any_shapeform_error_into_one_line_and_2_for_bad_input_else_1(

@@ -1,7 +1,7 @@
 """A terminal or pipe that stops taking lines never blocks a shapeform process.
 
-``shapeform.runtime.logs`` (every process's log lines) and ``shapeform.terminal`` (``up``'s echo of
-its children and its progress line) write from threads of their own. Checked against a real
+``runtime.logs`` (every process's log lines) and ``app.terminal`` (``up``'s echo of its
+children and its progress line) write from threads of their own. Checked against a real
 pipe that nobody reads (a paused terminal): 1 MB of log lines, sixteen times the pipe's
 64 KB, and the process still finishes; the same lines through a plain ``StreamHandler``
 stay blocked (the control: the set-up does block a writer).
@@ -17,8 +17,8 @@ import threading
 from pathlib import Path
 from typing import TextIO
 
-from shapeform.launcher import Launcher
-from shapeform.terminal import TerminalWriter
+from shapeform.app.launcher import Launcher
+from shapeform.app.terminal import TerminalWriter
 
 LINES = 20_000  # x 50 bytes: 1 MB
 _LOGGER = f"""

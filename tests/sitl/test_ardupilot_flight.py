@@ -17,9 +17,9 @@ from collections.abc import Callable
 from pathlib import Path
 
 import pytest
+from shapeform.app.flights import VEHICLE_EXIT_CODE
 from shapeform.scenario import load_scenario
 
-from shapeform.flights import VEHICLE_EXIT_CODE
 from tests.helpers import Child, wait_until
 from tests.sitl.fleet import Fleet
 from tests.sitl.flights import (

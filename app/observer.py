@@ -1,5 +1,5 @@
 """The launcher's own bus client: it watches every State, the Gains, every Status and
-every vehicle's FlightStatus (``shapeform.flights``).
+every vehicle's FlightStatus (``shapeform.app.flights``).
 
 From the observed States it builds the run's samples ``z`` (ticks+1, n, 2) — the latest
 State of each agent and tick, carried forward over ticks an agent did not report (a
@@ -16,8 +16,8 @@ from typing import Any
 
 import numpy as np
 import zenoh
-
-from shapeform.flights import FlightLog
+from shapeform.app.flights import FlightLog
+from shapeform.app.reference import guided_metrics, guided_series
 from shapeform.formation import FormationLaw
 from shapeform.formation.metrics import run_metrics, shape_error
 from shapeform.formation.simulate import observed_samples, trajectory_from_samples
@@ -31,7 +31,6 @@ from shapeform.protocols.keys import (
     gains_key,
 )
 from shapeform.protocols.messages import Command, Estimate, FlightStatus, Gains, State, Status
-from shapeform.reference import guided_metrics, guided_series
 from shapeform.runtime.bus import Received, Receiver
 from shapeform.scenario import Scenario
 
@@ -168,7 +167,7 @@ class Observer:
         }
 
     def vehicles(self) -> list[dict[str, Any]]:
-        """``shapeform.flights.FlightLog.vehicles`` of what the bridge said, times from tick 0."""
+        """``app.flights.FlightLog.vehicles`` of what the bridge said, times from tick 0."""
         with self._lock:
             return self.flights.vehicles(t0_ns=self.tick0_ns)
 

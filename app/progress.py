@@ -6,8 +6,8 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any, TextIO
 
+from shapeform.app.terminal import TerminalWriter
 from shapeform.runtime.lifecycle import StopFlag, stop_on_signals
-from shapeform.terminal import TerminalWriter
 
 __all__ = ["Progress", "format_progress"]
 

@@ -18,16 +18,15 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-
-from shapeform.analysis.errors import AnalysisError
-from shapeform.analysis.recording import Recording
-from shapeform.flights import vehicle_problems
+from shapeform.app.analysis.errors import AnalysisError
+from shapeform.app.analysis.recording import Recording
+from shapeform.app.flights import vehicle_problems
+from shapeform.app.reference import consensus_metrics, guided_metrics, guided_series
 from shapeform.formation import FormationLaw
 from shapeform.formation.consensus import scale_estimate_error
 from shapeform.formation.metrics import run_metrics
 from shapeform.formation.simulate import Trajectory, observed_samples, trajectory_from_samples
 from shapeform.localizer.metrics import target_metrics
-from shapeform.reference import consensus_metrics, guided_metrics, guided_series
 from shapeform.scenario.law import law_for
 
 __all__ = ["Analysis", "analyze_run", "last_complete_tick", "samples", "INTEGRATOR"]
@@ -140,7 +139,7 @@ def _bus_figures(rec: Recording, filled: np.ndarray, last: int) -> dict[str, Any
 
 def _vehicle_figures(rec: Recording) -> dict[str, Any]:
     """``vehicles``, ``vehicles_lost`` and ``vehicle_problems`` as ``up`` reports them
-    (``shapeform.flights``); empty for a run without MAVLink vehicles."""
+    (``shapeform.app.flights``); empty for a run without MAVLink vehicles."""
     if rec.scenario.vehicle.model != "mavlink" and not rec.flights.heard:
         return {}
     vehicles = rec.flights.vehicles(t0_ns=rec.tick0_ns)
@@ -158,7 +157,7 @@ def _vehicle_figures(rec: Recording) -> dict[str, Any]:
 
 def _guided_figures(rec: Recording, t: np.ndarray, z: np.ndarray, last: int) -> dict[str, Any]:
     """Mission metrics and safety_active_fraction from the recorded Gains (v0, leg) and
-    Commands (safety), as ``up`` reports them (``shapeform.reference.guided_metrics``)."""
+    Commands (safety), as ``up`` reports them (``shapeform.app.reference.guided_metrics``)."""
     sc = rec.scenario
     if sc.mission is None and sc.min_separation is None:
         return {}

@@ -3,12 +3,11 @@ to), and the scan of constant scales (what `scan` prints); the CLI and `shapefor
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
-
-from shapeform.errors import UsageError
 from shapeform.formation import FormationLaw
 from shapeform.formation.advice import first_second_saturation, saturation_warning
 from shapeform.formation.consensus import ConsensusRun, simulate_law
@@ -23,8 +22,13 @@ from shapeform.formation.simulate import (
 from shapeform.localizer.metrics import reference_target_metrics
 from shapeform.scenario import Scenario
 from shapeform.scenario.law import consensus_law, law_for
+from shapeform.scenario.limits import MAX_SCALE
+
+from shapeform.errors import UsageError
 
 __all__ = [
+    "parse_range",
+    "MAX_SCAN_VALUES",
     "INTEGRATORS",
     "reference_run",
     "startup_warning",
@@ -206,3 +210,30 @@ def scan_scales(
         "argmin_scan": min(rows, key=lambda r: r["cost_J"])["scale"],
         "constant": rows,
     }
+
+
+#: Scales one ``scan`` may ask for: each is a full simulation.
+MAX_SCAN_VALUES = 1000
+
+
+def parse_range(text: str) -> list[float]:
+    """``START:STOP:STEP`` → the values, STOP included (to within STEP/1000); at most
+    :data:`MAX_SCAN_VALUES` of them. Raises UsageError naming ``--scales``."""
+    try:
+        start, stop, step = (float(x) for x in text.split(":"))
+    except ValueError:
+        raise UsageError(f"--scales: expected START:STOP:STEP, found {text!r}") from None
+    if not all(math.isfinite(x) for x in (start, stop, step)):
+        raise UsageError(f"--scales: START, STOP and STEP must be finite numbers, found {text!r}")
+    if step <= 0 or start <= 0 or stop < start:
+        raise UsageError(f"--scales: need 0 < START <= STOP and STEP > 0, found {text!r}")
+    if stop > MAX_SCALE:
+        raise UsageError(f"--scales: STOP must be at most {MAX_SCALE:g}, found {text!r}")
+    span = (stop - start) / step + 1e-3  # inf when STEP underflows the ratio
+    if not span < MAX_SCAN_VALUES:
+        raise UsageError(
+            f"--scales: {text!r} asks for {span + 1:.3g} scales (one simulation each), more "
+            f"than the limit of {MAX_SCAN_VALUES}"
+        )
+    count = math.floor(span) + 1
+    return [round(start + k * step, 12) for k in range(count)]

@@ -7,9 +7,9 @@ messages per tick), `metrics` (z(k) -> ``formation`` metrics, the target figures
 is ``formation``'s; nothing here re-derives it.
 """
 
-from shapeform.analysis.errors import AnalysisError
-from shapeform.analysis.metrics import Analysis, analyze_run
-from shapeform.analysis.recording import Recording, check_recording_path, load_recording
+from shapeform.app.analysis.errors import AnalysisError
+from shapeform.app.analysis.metrics import Analysis, analyze_run
+from shapeform.app.analysis.recording import Recording, check_recording_path, load_recording
 
 __all__ = [
     "AnalysisError",

@@ -29,9 +29,10 @@ from datetime import datetime
 from pathlib import Path
 from typing import Protocol, TextIO
 
-from shapeform.cli import DUMP_SIGNAL
+from shapeform.app.terminal import TerminalWriter
+from shapeform.runtime.lifecycle import DUMP_SIGNAL
+
 from shapeform.errors import ShapeformError
-from shapeform.terminal import TerminalWriter
 
 
 class _Stop(Protocol):
@@ -55,7 +56,7 @@ __all__ = [
 
 #: Restarts per child name under ``up --restart on-failure``; the next crash ends the run.
 RESTART_LIMIT = 5
-#: How long a child's stack dump (shapeform.cli.DUMP_SIGNAL) may take before SIGKILL.
+#: How long a child's stack dump (runtime.lifecycle.DUMP_SIGNAL) may take before SIGKILL.
 DUMP_WAIT_S = 0.5
 
 PHASE_ROUTER = 0
@@ -142,7 +143,7 @@ class Launcher:
     """Runs a list of ChildSpecs; merges their logs; stops them by PID.
 
     ``out`` is the merged log stream (default stderr), written through a
-    :class:`shapeform.terminal.TerminalWriter` (pass one to share it with the progress
+    :class:`shapeform.app.terminal.TerminalWriter` (pass one to share it with the progress
     line): a terminal that stops taking lines never stops the log pumps, so no child ever
     blocks on a full pipe. ``before_line`` is called before each merged line is queued (the
     progress line uses it to clear itself).

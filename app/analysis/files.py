@@ -13,7 +13,7 @@ import os
 from collections.abc import Callable, Collection
 from pathlib import Path
 
-from shapeform.analysis.errors import AnalysisError
+from shapeform.app.analysis.errors import AnalysisError
 
 __all__ = ["writable_file", "writable_dir", "write_whole"]
 

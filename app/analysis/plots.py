@@ -21,9 +21,8 @@ import numpy as np  # noqa: E402
 from matplotlib.axes import Axes  # noqa: E402
 from matplotlib.backend_bases import FigureCanvasBase  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
-
-from shapeform.analysis.files import writable_file, write_whole  # noqa: E402
-from shapeform.analysis.metrics import Analysis  # noqa: E402
+from shapeform.app.analysis.files import writable_file, write_whole  # noqa: E402
+from shapeform.app.analysis.metrics import Analysis  # noqa: E402
 
 __all__ = ["plot_run", "figure_of", "check_figure_path", "FIGURE_SUFFIXES", "DPI"]
 

@@ -23,9 +23,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from shapeform.analysis.files import writable_dir, write_whole
-from shapeform.analysis.metrics import Analysis
+from shapeform.app.analysis.files import writable_dir, write_whole
+from shapeform.app.analysis.metrics import Analysis
 from shapeform.formation.metrics import dos_series, shape_error_series
 
 __all__ = ["write_csv", "check_csv_dir"]

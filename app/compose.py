@@ -29,7 +29,6 @@ from importlib.metadata import version
 from pathlib import Path, PurePosixPath
 from typing import Any
 
-from shapeform import __version__
 from shapeform.protocols.keys import agent_sender, validate_fleet
 from shapeform.runtime.config import BusConfig
 from shapeform.runtime.security import (
@@ -39,6 +38,8 @@ from shapeform.runtime.security import (
     write_credentials,
 )
 from shapeform.scenario import Scenario
+
+from shapeform import __version__
 
 __all__ = [
     "ROUTER_HOST",

@@ -17,8 +17,8 @@ from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from shapeform.analysis.errors import AnalysisError
-from shapeform.flights import FlightLog
+from shapeform.app.analysis.errors import AnalysisError
+from shapeform.app.flights import FlightLog
 from shapeform.protocols.codec import decode_message
 from shapeform.protocols.errors import MessageError
 from shapeform.protocols.keys import try_parse_key
