@@ -1,4 +1,7 @@
-"""The scenario file contract (DESIGN.md §3): TOML in, a validated typed `Scenario` out."""
+"""The scenario file contract (DESIGN.md §3): TOML in, a validated typed `Scenario` out.
+
+The file's tables and keys are declared once, in ``schema.py``; ``python -m
+shapeform.scenario`` prints them as JSON Schema (``schema.json_schema()``)."""
 
 from shapeform.scenario.errors import ScenarioError
 from shapeform.scenario.loader import (
@@ -7,6 +10,7 @@ from shapeform.scenario.loader import (
     load_scenario,
     parse_scale,
     parse_scenario,
+    read_document,
     resolve_scenario,
 )
 from shapeform.scenario.model import (
@@ -26,6 +30,7 @@ __all__ = [
     "resolve_scenario",
     "parse_scale",
     "parse_scenario",
+    "read_document",
     "Scenario",
     "ControlConfig",
     "TargetConfig",

@@ -24,6 +24,7 @@ __all__ = [
     "MAX_NOISE_DEG",
     "MAX_ALTITUDE_M",
     "MAX_CONSENSUS_ROUNDS",
+    "MAX_WAYPOINTS",
     "at_most",
     "check_run_size",
 ]
@@ -62,6 +63,8 @@ MAX_NOISE_DEG = 180.0
 MAX_ALTITUDE_M = 1e5
 #: ``[control] consensus_rounds``: each round is one message per agent per tick.
 MAX_CONSENSUS_ROUNDS = 100
+#: ``[mission] waypoints``: the coordinator walks them one leg at a time.
+MAX_WAYPOINTS = 10_000
 
 
 def at_most(value: float, limit: float, *, where: str, unit: str = "") -> float:

@@ -38,7 +38,11 @@ def test_the_scale_floor_keeps_the_desired_points_apart() -> None:
 @pytest.mark.parametrize(
     ("extra", "words"),
     [
-        ("[mission]\ncruise = 1\n", "[mission] waypoints: expected a non-empty list"),
+        ("[mission]\ncruise = 1\n", "[mission] waypoints: required, missing"),
+        (
+            "[mission]\nwaypoints = []\ncruise = 1\n",
+            "[mission] waypoints: expected a non-empty list",
+        ),
         ("[mission]\nwaypoints = [[1, 2]]\n", "[mission] cruise: required, missing"),
         (
             "[mission]\nwaypoints = [[1, 2]]\ncruise = 10\n",
@@ -57,7 +61,7 @@ def test_the_scale_floor_keeps_the_desired_points_apart() -> None:
             "[mission] unknown key 'heading'",
         ),
         ("[safety]\nfilter = true\n", "[safety] min_separation: required, missing"),
-        ("[safety]\nmin_separation = -1\n", "[safety] min_separation: expected a positive"),
+        ("[safety]\nmin_separation = -1\n", "[safety] min_separation: must be > 0, found -1"),
         ("[safety]\nmin_separation = 1\nfilter = 1\n", "[safety] filter: expected true or false"),
         ("[safety]\nmin_separation = 5\nrange = 2\n", "[safety] range: 2 m must exceed"),
     ],

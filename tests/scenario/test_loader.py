@@ -76,12 +76,12 @@ BAD = [
     (
         "negative shape",
         variant("shape_sq = [3,3,3,2,3]", "shape_sq = [3,3,-3,2,3]"),
-        r"shape_sq\[2\]: must be a positive finite number, found -3",
+        r"shape_sq\[2\]: must be in \[1e-12, 1e\+14\] m\^2, found -3",
     ),
     (
         "nan shape",
         variant("shape_sq = [3,3,3,2,3]", "shape_sq = [3,3,nan,2,3]"),
-        r"shape_sq\[2\]: must be a positive finite number, found nan",
+        r"shape_sq\[2\]: must be finite, found nan",
     ),
     (
         "inf initial",
