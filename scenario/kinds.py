@@ -250,7 +250,7 @@ def parse_scale(v: Any) -> tuple[ScaleMode, float | None]:
         return "final", limits.at_most(float(f), limits.MAX_SCALE, where="[control] scale.final")
     if not is_number(v):
         raise ScenarioError(
-            f"[control] scale: expected a string, number or table, found {type(v).__name__}"
+            f"[control] scale: expected a string, number or table, found {typed(v)}"
         )
     if not math.isfinite(v) or v <= 0:
         raise ScenarioError(

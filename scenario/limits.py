@@ -1,8 +1,9 @@
 """The largest (and smallest) sizes a scenario may ask for, each with the reason for it.
 
-Every bound is checked by the loader with the limit in the message ("[control] rate_hz *
-duration = 4e+302 ticks, more than the limit of 1,000,000"), so that a typo never hangs a
-process, exhausts its memory or overflows a float far from the file that caused it.
+Every bound is checked when the scenario loads (the schema, ``schema.py``, and the run
+size, :func:`check_run_size`) with the limit in the message ("[control] rate_hz * duration
+= 4e+302 ticks, more than the limit of 1,000,000"), so that a typo never hangs a process,
+exhausts its memory or overflows a float far from the file that caused it.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ __all__ = [
     "MAX_ALTITUDE_M",
     "MAX_CONSENSUS_ROUNDS",
     "MAX_WAYPOINTS",
+    "MIN_SETPOINT_HZ",
     "at_most",
     "check_run_size",
 ]
@@ -65,6 +67,8 @@ MAX_ALTITUDE_M = 1e5
 MAX_CONSENSUS_ROUNDS = 100
 #: ``[mission] waypoints``: the coordinator walks them one leg at a time.
 MAX_WAYPOINTS = 10_000
+#: ``[mavlink] setpoint_hz``, the smallest: PX4 and ArduPilot time out on slower streams.
+MIN_SETPOINT_HZ = 10.0
 
 
 def at_most(value: float, limit: float, *, where: str, unit: str = "") -> float:

@@ -67,8 +67,9 @@ REQUIRED: Any = _Required()
 
 @dataclass(frozen=True)
 class Key:
-    """One key: its kind, its default (REQUIRED, or a value: see :func:`default_of`) and what it
-    means (unit, frame) for the JSON Schema's description."""
+    """One key: its kind, its default (REQUIRED; None: the scenario has None when the file
+    leaves it out; else the model's field default, :func:`default_of`) and what it means
+    (unit, frame) for the JSON Schema's description."""
 
     name: str
     kind: Kind
@@ -97,10 +98,14 @@ def default_of(model: type, name: str) -> Any:
     return found.default
 
 
-def _key(name: str, kind: Kind, model: type | None, doc: str, *, attr: str = "") -> Key:
-    """A key whose default is ``model``'s field ``attr`` (its own name by default);
-    ``model=None``: required."""
-    return Key(name, kind, REQUIRED if model is None else default_of(model, attr or name), doc)
+def _key(name: str, kind: Kind, model: type, doc: str, *, attr: str = "") -> Key:
+    """A key whose default is ``model``'s field ``attr`` (its own name by default)."""
+    return Key(name, kind, default_of(model, attr or name), doc)
+
+
+def _required(name: str, kind: Kind, doc: str) -> Key:
+    """A key the file must give."""
+    return Key(name, kind, REQUIRED, doc)
 
 
 def _positive(limit: float | None = None) -> Number:
@@ -119,7 +124,9 @@ LAT_LON_ALT = Vector(
 )
 SYSID = Integer(low=1, high=254)
 SETPOINT_HZ = Number(
-    at_least=10, limit=limits.MAX_RATE_HZ, why="PX4 and ArduPilot time out on slower streams"
+    at_least=limits.MIN_SETPOINT_HZ,
+    limit=limits.MAX_RATE_HZ,
+    why="PX4 and ArduPilot time out on slower streams",
 )
 
 #: The top-level keys besides the tables.
@@ -135,17 +142,17 @@ NAME = (
 FORMATION = Table(
     "formation",
     (
-        _key("agents", Integer(low=3, limit=limits.MAX_AGENTS,
-                               below="a formation needs at least 3 agents"), None,
-             "number of agents n (ids 1..n)"),
+        _required("agents", Integer(low=3, limit=limits.MAX_AGENTS,
+                                    below="a formation needs at least 3 agents"),
+                  "number of agents n (ids 1..n)"),
         _key("rigidity", Choice(RIGIDITIES), Scenario,
              '"minimal": m = 2n - 3 edges; "rigid": redundant edges too'),
-        _key("edges", Edges(), None, "[i, j] pairs of 1-based agent ids; order = edge index"),
+        _required("edges", Edges(), "[i, j] pairs of 1-based agent ids; order = edge index"),
         Key("shape_sq", ListOf(Number(within=limits.SHAPE_SQ_RANGE, unit=" m^2"),
                                "squared edge lengths, m^2"), None,
             "desired squared edge lengths, m^2, one per edge (or shape_points)"),
         Key("shape_points", Points(), None, "desired [x, y] positions, m, one per agent"),
-        _key("initial", Points(), None, "initial [x, y] positions, m north/east, one per agent"),
+        _required("initial", Points(), "initial [x, y] positions, m north/east, one per agent"),
     ),
     "required",
     "the graph, the desired shape and the initial positions",
@@ -176,7 +183,7 @@ CONTROL = Table(
 TARGET = Table(
     "target",
     (
-        _key("position", Point(), None, "[x, y] of the stationary target, m"),
+        _required("position", Point(), "[x, y] of the stationary target, m"),
         _key("bearing_noise_deg", Number(above=0, limit=limits.MAX_NOISE_DEG), TargetConfig,
              "standard deviation of a bearing, deg"),
         _key("rate_hz", RATE, TargetConfig, "bearings per second, Hz (default: one per tick)"),
@@ -208,9 +215,9 @@ VEHICLE = Table(
 MISSION = Table(
     "mission",
     (
-        _key("waypoints", Waypoints(), None, "[x, y] m north/east, or [x, y, hold_s]"),
-        _key("cruise", _positive(limits.MAX_SPEED), None,
-             "m/s of the centroid, below [control] max_speed"),
+        _required("waypoints", Waypoints(), "[x, y] m north/east, or [x, y, hold_s]"),
+        _required("cruise", _positive(limits.MAX_SPEED),
+                  "m/s of the centroid, below [control] max_speed"),
         _key("radius", _positive(limits.MAX_COORD_M), Mission,
              "m: a waypoint is reached within it"),
         Key("slow_radius", _positive(limits.MAX_COORD_M), None,
@@ -224,8 +231,8 @@ MISSION = Table(
 SAFETY = Table(
     "safety",
     (
-        _key("min_separation", _positive(limits.MAX_COORD_M), None,
-             "m between any two agents: the scale floor, and the filter"),
+        _required("min_separation", _positive(limits.MAX_COORD_M),
+                  "m between any two agents: the scale floor, and the filter"),
         Key("filter", Flag(), True, "the per-agent safety filter during the transient"),
         _key("alpha", RATE, Safety, "1/s: how fast the barrier may close"),
         _key("range", _positive(), Safety, "m: the agents a filter considers (default: all)",

@@ -111,7 +111,7 @@ def test_each_model_field_is_a_key_with_the_models_default() -> None:
             assert f.name in keys, (name, f.name)
             expected = schema.REQUIRED if f.default is dataclasses.MISSING else f.default
             assert keys[f.name].default == expected or keys[f.name].default is expected
-    control = {k.name: k.default for k in schema.TABLES[1].keys}
+    control = {k.name: k.default for k in schema.CONTROL.keys}
     assert control["scale"] == LawSpec.mode and control["gain"] == LawSpec.gain
     assert (control["normalize"], control["max_speed"]) == (LawSpec.normalize, LawSpec.max_speed)
 
